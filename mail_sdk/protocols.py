@@ -29,6 +29,10 @@ class PolicySpec(_Model):
     supports_masks: bool = Field(
         False, description="missing cameras are masked out (eq. 9): their pixels cannot matter"
     )
+    weights: str | None = Field(
+        None, description="identity of the weights behind the policy (e.g. a checkpoint digest); "
+        "a results store refuses to mix one arm's rollouts from different weights"
+    )
 
 
 class EnvSpec(_Model):

@@ -32,6 +32,7 @@ class RolloutRecord(_Model):
     audit_divergence: int | None = Field(None, description="first diverging pre-onset step")
     wall_s: float = 0.0
     privileged: bool = False
+    weights: str | None = Field(None, description="the policy's declared weights identity")
     stats: dict[str, Any] = Field(default_factory=dict, description="route statistics, timings")
 
     @property

@@ -380,7 +380,8 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
         onset=job.onset, seed=job.seed, status="ok", success=success, steps=t,
         t_healthy=t if (job.condition is Condition.H and not job.fault and success)
         else job.t_healthy,
-        t_f=t_f, wall_s=round(wall, 6), privileged=privileged, stats=stats)
+        t_f=t_f, wall_s=round(wall, 6), privileged=privileged, weights=pspec.weights,
+        stats=stats)
     acts = np.stack(actions) if actions else np.zeros((0, espec.action_dim))
     return RolloutResult(record, job.fault, acts, queries, trace)
 

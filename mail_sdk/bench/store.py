@@ -4,7 +4,8 @@ Tables:
     runs        one row per invocation: config, plugin versions, git revision, suite and
                 scene hashes, arm definitions.
     suite       the run's suite: task → scenes evaluated, category, horizon.
-    arms        arm name → definition digest (a resumed run must not change an arm).
+    arms        arm name → definition digest and the policy's weights identity (a resumed
+                run must not change an arm, nor the checkpoint behind its name).
     rollouts    keyed by (arm, task, scene, condition, onset, seed, fault) with outcome,
                 T_healthy, T_f, audit status, timings, route statistics, and compressed
                 blobs: executed actions, per-query records, the audit trace.
@@ -44,7 +45,7 @@ CREATE TABLE IF NOT EXISTS suite (
     task TEXT PRIMARY KEY, n_scenes INTEGER NOT NULL, category TEXT NOT NULL,
     horizon INTEGER NOT NULL);
 CREATE TABLE IF NOT EXISTS arms (
-    name TEXT PRIMARY KEY, digest TEXT NOT NULL, definition TEXT NOT NULL);
+    name TEXT PRIMARY KEY, digest TEXT NOT NULL, definition TEXT NOT NULL, weights TEXT);
 CREATE TABLE IF NOT EXISTS rollouts (
     arm TEXT NOT NULL, task TEXT NOT NULL, scene INTEGER NOT NULL, condition TEXT NOT NULL,
     onset REAL NOT NULL, seed INTEGER NOT NULL, fault TEXT NOT NULL DEFAULT '',
@@ -112,6 +113,9 @@ class ResultsStore:
             # NORMAL in WAL mode: committed transactions survive a process crash (kill -9).
             self._db.execute("PRAGMA synchronous=NORMAL")
             self._db.executescript(_SCHEMA)
+            cols = {r[1] for r in self._db.execute("PRAGMA table_info(arms)")}
+            if "weights" not in cols:  # a store written before weights were recorded
+                self._db.execute("ALTER TABLE arms ADD COLUMN weights TEXT")
         self._db.execute("PRAGMA busy_timeout=30000")
 
     # -- context -----------------------------------------------------------------------
@@ -157,8 +161,8 @@ class ResultsStore:
                     raise StoreError(
                         f"arm {arm.name!r} was run in {self.path} with a different definition; "
                         "rename the arm or use another --store (results would be mixed)")
-                self._db.execute("INSERT OR IGNORE INTO arms VALUES (?, ?, ?)",
-                                 (arm.name, arm.digest, arm.model_dump_json()))
+                self._db.execute("INSERT OR IGNORE INTO arms (name, digest, definition) "
+                                 "VALUES (?, ?, ?)", (arm.name, arm.digest, arm.model_dump_json()))
             for task, info in suite_info.items():
                 self._db.execute(
                     "INSERT INTO suite VALUES (?, ?, ?, ?) ON CONFLICT(task) DO UPDATE SET "
@@ -217,6 +221,10 @@ class ResultsStore:
 
         Args:
             replace_errored: overwrite an existing *errored* row of the same key (a retry).
+
+        Raises:
+            StoreError: the rollout's policy declares other weights than the arm's earlier
+                rollouts (a checkpoint retrained under the same name); nothing is written.
         """
         r = record
         values = (r.arm, r.task, r.scene, r.condition.value, _onset_col(r.onset), r.seed, fault,
@@ -227,6 +235,8 @@ class ResultsStore:
                   None if queries is None else _pack(queries),
                   None if trace is None else _pack(trace), run_id, time.time())
         with self._tx():
+            if r.weights is not None:
+                self._check_weights(r.arm, r.weights)
             if replace_errored:
                 self._db.execute(
                     "DELETE FROM rollouts WHERE arm=? AND task=? AND scene=? AND condition=? "
@@ -235,6 +245,18 @@ class ResultsStore:
                 f"INSERT OR IGNORE INTO rollouts ({_COLS}, actions, queries, trace, run_id, "
                 f"written) VALUES ({', '.join('?' * 22)})", values)
             return cur.rowcount == 1
+
+    def _check_weights(self, arm: str, weights: str) -> None:
+        row = self._db.execute("SELECT weights FROM arms WHERE name=?", (arm,)).fetchone()
+        if row is None:
+            return
+        if row[0] is None:
+            self._db.execute("UPDATE arms SET weights=? WHERE name=?", (weights, arm))
+        elif row[0] != weights:
+            raise StoreError(
+                f"{self.path}: arm {arm!r} was run with policy weights {row[0][:16]}…, this "
+                f"policy declares {weights[:16]}… (the checkpoint changed under the same name); "
+                "use another --store or rename the arm (results would be mixed)")
 
     def _select(self, where: str = "", params: tuple = ()) -> list[tuple[str, RolloutRecord]]:
         rows = self._db.execute(

@@ -24,8 +24,8 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default=None,
                    help="output directory (default: the package's shipped checkpoints)")
     p.add_argument("--init", help="base checkpoint for a fine-tune stage")
-    p.add_argument("--steps", type=int, default=3000, help="base steps")
-    p.add_argument("--ft-steps", type=int, default=1500, help="extra steps of each fine-tune")
+    p.add_argument("--steps", type=int, default=6000, help="base steps")
+    p.add_argument("--ft-steps", type=int, default=2000, help="extra steps of each fine-tune")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--ft-lr", type=float, default=1e-4)

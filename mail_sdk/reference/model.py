@@ -11,6 +11,8 @@ so a masked camera's pixels can reach nothing but its own (never attended) token
 
 from __future__ import annotations
 
+import hashlib
+
 import torch
 from torch import nn
 
@@ -131,3 +133,12 @@ class ReferenceVLA(nn.Module):
 
 def n_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
+
+
+def weights_digest(model: nn.Module) -> str:
+    """sha256 over the state dict's tensors (stable across torch.save's container format)."""
+    h = hashlib.sha256()
+    for k, v in sorted(model.state_dict().items()):
+        h.update(k.encode())
+        h.update(v.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()

@@ -12,7 +12,7 @@ from ..protocols import PolicySpec
 from ..types import ActionChunk, CameraSpec, Observation, _Model
 from . import resolve_checkpoint
 from .config import ModelConfig
-from .model import ReferenceVLA
+from .model import ReferenceVLA, weights_digest
 from .preprocess import downsample, instruction_tokens
 
 MAX_WORDS = 16
@@ -118,7 +118,7 @@ class ReferencePolicy:
             cameras=tuple(CameraSpec(name=c.name, role=c.role, height=cfg.camera_size,
                                      width=cfg.camera_size) for c in mc.cameras),
             action_dim=mc.action_dim, horizon=mc.horizon, proprio_dim=mc.proprio_dim,
-            supports_masks=True)
+            supports_masks=True, weights=weights_digest(self.model))
         self._words = instruction_tokens("", mc.vocab, MAX_WORDS)
         self._seed = 0
 

@@ -30,7 +30,7 @@ from pydantic import Field
 from ..curriculum import HEALTHY_ONLY, AvailabilityCurriculum, CurriculumConfig
 from ..types import _Model
 from .config import ModelConfig
-from .model import ReferenceVLA, n_parameters
+from .model import ReferenceVLA, n_parameters, weights_digest
 from .policy import MAX_WORDS, Normalizer, batch_inputs, load_checkpoint
 from .preprocess import instruction_tokens
 
@@ -134,15 +134,6 @@ def _random_shift(images: np.ndarray, pad: int, rng: np.random.Generator) -> np.
     cols = dx[..., None] + np.arange(s)
     bi, ci = np.arange(b)[:, None, None, None], np.arange(c)[None, :, None, None]
     return padded[bi, ci, rows[..., :, None], cols[..., None, :]]
-
-
-def weights_digest(model: torch.nn.Module) -> str:
-    """sha256 over the state dict's tensors (stable across torch.save's container format)."""
-    h = hashlib.sha256()
-    for k, v in sorted(model.state_dict().items()):
-        h.update(k.encode())
-        h.update(v.detach().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()
 
 
 def train(data: TrainData, cfg: TrainConfig, out: str | Path | None = None,

@@ -72,3 +72,27 @@ def test_ray_and_local_pool_agree_on_the_embedded_suite(embedded, tmp_path):
     finally:
         ex.shutdown()
     assert len(local) >= 2 and remote == local
+
+
+def test_resuming_with_a_retrained_checkpoint_is_refused(embedded, tmp_path):
+    # Same arm definition (checkpoint path), other weights behind it: the store says so and
+    # keeps what it holds, instead of pairing one policy's healthy run with another's faults.
+    pytest.importorskip("torch")
+    import shutil
+
+    from mail_sdk.bench.store import StoreError
+    from mail_sdk.reference import CHECKPOINT_DIR
+
+    ckpt = tmp_path / "policy.pt"
+    shutil.copy(CHECKPOINT_DIR / "base.pt", ckpt)
+    arms = parse_arms([{"name": "ref", "policy": {"name": "reference",
+                                                   "config": {"checkpoint": str(ckpt)}}}])
+    cfg = dict(suite="embedded", tasks=("Lift",), cells=(), workers=0)
+    with ResultsStore(tmp_path / "e.sqlite") as st:
+        run_bench(arms, st, BenchConfig(scenes=1, **cfg), manager=embedded)
+        _skip_without_scenes(st.rollouts())
+        assert [r.status for r in st.rollouts()] == ["ok"]
+        shutil.copy(CHECKPOINT_DIR / "mvft.pt", ckpt)  # "retrained" under the same path
+        with pytest.raises(StoreError, match="arm 'ref' was run with policy weights"):
+            run_bench(arms, st, BenchConfig(scenes=2, **cfg), manager=embedded)
+        assert len(st.rollouts()) == 1

@@ -102,3 +102,31 @@ def test_readers_see_committed_rows_while_a_writer_is_open(tmp_path):
                 reader._db.execute("DELETE FROM rollouts")
     with pytest.raises(StoreError, match="no results store"):
         ResultsStore(tmp_path / "none.sqlite", readonly=True)
+
+
+def test_a_store_refuses_other_weights_under_the_same_arm(tmp_path):
+    # A checkpoint retrained under the same name must not be mixed into an arm's results
+    # (the paired scores compare one policy across cells of a scene, §3.2).
+    with ResultsStore(tmp_path / "s.sqlite") as st:
+        begin(st)
+        assert st.write(rec(weights="aa" * 32))
+        assert st.write(rec(scene=1, weights="aa" * 32))
+        with pytest.raises(StoreError, match="arm 'A' was run with policy weights aaaa.*"
+                                             "declares bbbb.*checkpoint changed"):
+            st.write(rec(scene=2, weights="bb" * 32))
+        assert len(st.rollouts()) == 2  # nothing written, nothing lost
+        assert st.write(rec(scene=3))  # a policy that declares no weights is not checked
+
+
+def test_a_store_written_before_weights_were_recorded_is_upgraded(tmp_path):
+    path = tmp_path / "old.sqlite"
+    db = sqlite3.connect(path)
+    db.execute("CREATE TABLE arms (name TEXT PRIMARY KEY, digest TEXT NOT NULL, "
+               "definition TEXT NOT NULL)")
+    db.commit()
+    db.close()
+    with ResultsStore(path) as st:
+        begin(st)
+        assert st.write(rec(weights="cc" * 32))
+        with pytest.raises(StoreError, match="checkpoint changed"):
+            st.write(rec(scene=1, weights="dd" * 32))

@@ -33,3 +33,18 @@ def test_record_lift_training_scene_with_every_camera(manager, tmp_path):
     assert ep.actions.shape == (ep.length, 7) and np.abs(ep.actions).max() <= 1.0
     back = load_demos(write_hdf5(tmp_path / "d.hdf5", [ep], {}))[0]
     assert np.array_equal(back.images[cams[0]], ep.images[cams[0]])
+
+
+@pytest.mark.slow
+def test_mail_demos_recording_is_reproducible(manager, tmp_path):
+    # Shipped checkpoints record the sha256 of their demonstrations; `mail demos` with the
+    # same arguments must give back that very file, so retraining can reproduce them.
+    from mail_sdk.demos import DemoConfig, dataset_digest, record
+
+    cfg = DemoConfig(tasks=("Lift",), episodes=2, max_attempts=2, workers=1, noise_fraction=1.0)
+    a = record(cfg, tmp_path / "a.hdf5", log=lambda _: None)
+    b = record(cfg, tmp_path / "b.hdf5", log=lambda _: None)
+    assert a["tasks"]["Lift"]["kept"] == 2
+    assert a["digest"] == b["digest"] == dataset_digest(tmp_path / "b.hdf5")
+    eps = load_demos(tmp_path / "a.hdf5")
+    assert all(e.noisy for e in eps) and [e.scene_index for e in eps] == [0, 1]
