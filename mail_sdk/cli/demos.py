@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import shlex
+import sys
+from pathlib import Path
 
 
 def add_parser(sub) -> None:
@@ -29,5 +32,8 @@ def run(args) -> int:
                      seed=args.seed, workers=args.workers)
     out = args.out or default_path(args.suite)
     summary = record(cfg, out)
+    # The command beside the file: `mail train` copies this record into every checkpoint.
+    summary = {"command": "mail " + shlex.join(sys.argv[1:]), **summary}
+    Path(out).with_suffix(".json").write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
     return 0

@@ -129,7 +129,7 @@ def run(args) -> int:
         boot = (paired_bootstrap(outcomes, n_resamples=args.resamples, seed=args.seed)
                 if args.resamples > 0 else None)
         tables = build_tables(scores, boot, base=args.base, ladder=args.ladder, pairs=pairs,
-                              per_task=not args.no_tasks)
+                              per_task=not args.no_tasks, records=records)
     except ValueError as e:
         raise SystemExit(f"mail report: {e}") from None
     for s in scores.values():

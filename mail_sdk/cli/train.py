@@ -50,6 +50,9 @@ def run(args) -> int:
     command = "mail " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     record = {"command": command, "demos": str(demos), "demos_sha256": dataset_digest(demos),
               "cameras": list(cameras), "tasks": sorted(set(tasks or ())) or "all"}
+    made = demos.with_suffix(".json")  # `mail demos` writes how the file was made beside it
+    if made.is_file():
+        record["demonstrations"] = json.loads(made.read_text())
     stages = ["base", "clean-ft", "mvft"] if args.stage == "all" else [args.stage]
     init = args.init
     for stage in stages:

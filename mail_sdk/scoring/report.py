@@ -13,7 +13,7 @@ from typing import Any, Mapping, Sequence
 
 from .bootstrap import BootstrapResult
 from .scores import ArmScore
-from .tables import (Table, category_table, ci_table, condition_ci_table, coverage_table,
+from .tables import (Table, category_table, ci_table, condition_ci_table, coverage_table, route_table,
                      excluded_table, ladder_table, main_table, task_table)
 
 __all__ = ["default_pairs", "build_tables", "render_tables", "html_report"]
@@ -38,6 +38,7 @@ def build_tables(
     ladder: bool = False,
     pairs: Sequence[tuple[str, str]] | None = None,
     per_task: bool = True,
+    records: Sequence | None = None,
 ) -> dict[str, Table]:
     """The report's tables by name, in print order.
 
@@ -48,6 +49,7 @@ def build_tables(
         ladder: add the ablation ladder (arms in the given order, Δ to the row above).
         pairs: explicit (arm, base) comparisons; default ``default_pairs``.
         per_task: add one per-task table per arm (Tables 9–12).
+        records: the rollouts; adds the route accounting when some arm ran a route.
     """
     arms = list(scores.values()) if isinstance(scores, Mapping) else list(scores)
     names = [s.arm for s in arms]
@@ -69,6 +71,9 @@ def build_tables(
     if per_task:
         for s in arms:
             out[f"tasks:{s.arm}"] = task_table(s)
+    routes = route_table(records, names) if records is not None else None
+    if routes is not None:
+        out["routes"] = routes
     if any(s.excluded for s in arms):
         out["excluded"] = excluded_table(arms)
     out["coverage"] = coverage_table(arms)

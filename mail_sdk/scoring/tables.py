@@ -10,10 +10,13 @@ as in the paper's Tables 9–12; "n/a" for a task without healthy success; Δ wi
 * ``ci_table``, ``condition_ci_table`` — Table 8: bootstrap intervals, paired differences.
 * ``task_table``      — Tables 9–12: per task × per cell with N^H_j, S_j, mean row.
 * ``excluded_table``, ``coverage_table`` — what was left out, and why.
+* ``route_table``     — App. F's compute accounting: per arm and cell, how often a route
+  served the lost view, withdrawals and the failed check, generations, predictor time.
 """
 
 from __future__ import annotations
 
+import collections
 import csv
 import html
 import io
@@ -29,7 +32,7 @@ __all__ = [
     "Fmt", "Table", "GROUPS", "shown", "shown_delta", "num", "signed", "interval", "text", "blank",
     "main_table", "category_table", "ladder_table", "ci_table", "condition_ci_table",
     "task_table", "excluded_table", "coverage_table", "ordered_categories", "latex_escape",
-    "latex_prose",
+    "latex_prose", "route_table",
 ]
 
 GROUPS = (("Wrist missing", CELL_NAMES[0:3]), ("Third-person missing", CELL_NAMES[3:6]),
@@ -577,3 +580,68 @@ def coverage_table(scores: Sequence[ArmScore], *, label: str = "tab:mail-coverag
         label=label, header=[_h(h) for h in ("Arm", "Scenes", "Healthy successes", "Missing",
                                               "Excluded", "Complete")],
         rows=rows, align="lrrrrl")
+
+
+def route_table(records: Sequence, arms: Sequence[str] | None = None, *,
+                label: str = "tab:mail-routes") -> Table | None:
+    """Route accounting per arm and cell over the counted (``ok``) fault rollouts (App. F).
+
+    Per (rollout, lost role) the engine records how many queries from q_f on were served by
+    the route's prediction or left missing, where and why the route was withdrawn (eq. 7),
+    the world-model generations and the predictor's time. Returns None when no rollout of
+    ``arms`` ran a route.
+    """
+    from ..types import CELLS
+
+    acc: dict[tuple[str, str], dict] = {}
+    for r in records:
+        # Only roles that had a route: a role left missing by design is not accounted here.
+        routes = [st for st in ((r.stats or {}).get("routes") or {}).values() if st["route"]]
+        if r.status != "ok" or r.cell is None or not routes or (arms and r.arm not in arms):
+            continue
+        a = acc.setdefault((r.arm, r.cell.name), {
+            "n": 0, "routes": set(), "served": 0, "queries": 0, "roles": 0, "withdrawn": 0,
+            "failed": collections.Counter(), "gens": 0, "pred_s": 0.0, "policy_s": 0.0,
+            "policy_q": 0})
+        a["n"] += 1
+        a["policy_s"] += float(r.stats.get("policy_s", 0.0))
+        a["policy_q"] += int(r.stats.get("queries", 0))
+        for st in routes:
+            a["routes"].add(st["route"])
+            a["served"] += st["predicted_queries"]
+            a["queries"] += st["predicted_queries"] + st["missing_queries"]
+            a["roles"] += 1
+            a["withdrawn"] += st["withdrawn_query"] is not None
+            a["failed"].update(st["failed"])
+            a["gens"] += st["generations"]
+            a["pred_s"] += st["predictor_s"]
+    if not acc:
+        return None
+    order = list(arms) if arms else sorted({k[0] for k in acc})
+    rows, rules, cells = [], set(), [c.name for c in CELLS]
+    for arm in order:
+        keys = [(arm, c) for c in cells if (arm, c) in acc]
+        if rows and keys:
+            rules.add(len(rows))
+        for i, key in enumerate(keys):
+            a = acc[key]
+            check = ", ".join(f"{k} ({v})" for k, v in a["failed"].most_common(2)) or "-"
+            rows.append([
+                text(arm if i == 0 else ""), text(key[1]), text(str(a["n"])),
+                text(" + ".join(sorted(a["routes"]))),
+                num(a["served"] / a["queries"] if a["queries"] else None),
+                num(a["withdrawn"] / a["roles"]), text(check),
+                num(a["gens"] / a["n"], 2), num(a["pred_s"] / a["n"], 3),
+                num(1000 * a["pred_s"] / a["served"] if a["served"] else None, 1),
+                num(1000 * a["policy_s"] / a["policy_q"] if a["policy_q"] else None, 1)])
+    return Table(
+        caption="Route accounting. Per arm and cell over the counted fault rollouts: the share "
+                "of post-onset queries whose lost view was served by a prediction, the share "
+                "of routes withdrawn (eq. 7) and the checks that failed, world-model "
+                "generations and predictor seconds per rollout, predictor ms per served "
+                "query, and policy ms per query for comparison.",
+        label=label,
+        header=[_h(h) for h in ("Arm", "Cell", "Rollouts", "Routes", "Served", "Withdrawn",
+                                "Failed checks", "Generations", "Predictor s",
+                                "ms / served query", "Policy ms / query")],
+        rows=rows, align="llrlccl cccc".replace(" ", ""), midrules=rules)

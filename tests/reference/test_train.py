@@ -116,6 +116,8 @@ def test_mail_train_all_stages_records_provenance(tmp_path):
                        proprio=rng.normal(size=(6, 9)), actions=rng.uniform(-1, 1, (6, 7)))
            for i in range(3)]
     demos = write_hdf5(tmp_path / "d.hdf5", eps, {})
+    made = {"command": "mail demos --episodes 3", "digest": "x"}  # what `mail demos` writes
+    (tmp_path / "d.json").write_text(json.dumps(made))
     rc = main(["train", "--stage", "all", "--demos", str(demos), "--steps", "3", "--ft-steps", "2",
                "--batch-size", "4", "--threads", "1", "--out", str(tmp_path / "ck")])
     assert rc == 0
@@ -126,4 +128,5 @@ def test_mail_train_all_stages_records_provenance(tmp_path):
     for r in recs.values():
         assert r["demos_sha256"] and r["command"].startswith("mail ") and r["cameras"] == [
             "robot0_eye_in_hand", "agentview"]
+        assert r["demonstrations"] == made
     assert recs["mvft"]["train_config"]["steps"] == recs["clean-ft"]["train_config"]["steps"] == 2

@@ -187,3 +187,39 @@ def test_paper_tables_6_and_8_from_the_papers_per_task_results(paper_run):
               if ln.startswith("| ") and ("MINT" in ln or ln.startswith("|  |"))]
     assert [d for d in deltas if d not in ("-", "Δ")] == [
         "+0.154", "+0.119", "+0.023", "+0.229", "+0.260", "+0.168"]
+
+
+def test_route_table_accounts_served_withdrawn_generations_and_cost():
+    # App. F's compute accounting, from the per-(rollout, role) route records of the engine.
+    from mail_sdk import Condition
+    from mail_sdk.records import RolloutRecord
+    from mail_sdk.scoring.tables import route_table
+
+    def route(served, missing, withdrawn_q=None, failed=(), gens=0, pred_s=0.0, name="wm/gate"):
+        return {"route": name, "predicted_queries": served, "missing_queries": missing,
+                "withdrawn_query": withdrawn_q, "withdrawn_step": None, "failed": list(failed),
+                "generations": gens, "predictor_s": pred_s}
+
+    def rec(arm, scene, cond, onset, routes, status="ok"):
+        return RolloutRecord(arm=arm, task="A", scene=scene, condition=cond, onset=onset, seed=0,
+                             status=status, stats={"policy_s": 0.2, "queries": 10,
+                                                   "routes": routes})
+
+    T30 = (Condition.T, 0.3)
+    recs = [
+        rec("mint", 0, *T30, {"third_person": route(6, 2, 14, ["generation_cap"], 8, 0.4)}),
+        rec("mint", 1, *T30, {"third_person": route(4, 0, None, [], 4, 0.2)}),
+        rec("mint", 2, *T30, {"third_person": route(9, 9, 3, [], 9, 9.0)}, status="errored"),
+        rec("mint", 0, Condition.H, None, {}),  # healthy: no cell, never accounted
+        rec("base", 0, *T30, {"third_person": route(0, 8, name=None)}),  # no route: left out
+    ]
+    t = route_table(recs, ["base", "mint"])
+    (row,) = [[c.plain() for c in r] for r in t.rows]
+    assert row[:4] == ["mint", "T30", "2", "wm/gate"]
+    assert row[4] == "0.833"           # 10 of 12 post-onset queries served by a prediction
+    assert row[5] == "0.500"           # one of two routes withdrawn (eq. 7) ...
+    assert row[6] == "generation_cap (1)"  # ... at the generation cap
+    assert row[7] == "6.00" and row[8] == "0.300"  # generations and predictor s per rollout
+    assert row[9] == "60.0" and row[10] == "20.0"  # ms per served query; policy ms per query
+    assert route_table(recs[3:], ["base", "mint"]) is None
+    assert "Route accounting" in t.to_markdown() and t.render("latex")
