@@ -46,7 +46,8 @@ def run(args) -> int:
     if code not in (0, 4):  # 4: some rollouts errored — still report (they are excluded)
         return code
     common = dict(store=args.store, arms=None, base="Base", ladder=True, pair=None,
-                  resamples=args.resamples, seed=0, run_seed=None, no_figures=False)
+                  resamples=args.resamples, seed=0, run_seed=None, no_figures=False,
+                  figures=None, figure_prefix="mail")
     html = args.html or str(args.store).rsplit(".", 1)[0] + ".html"
     report_cmd.run(argparse.Namespace(**common, format="md", output=None, no_tasks=True))
     report_cmd.run(argparse.Namespace(**common, format="html", output=html, no_tasks=False))

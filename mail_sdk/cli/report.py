@@ -38,6 +38,11 @@ def add_parser(sub) -> None:
                         "when the store holds several")
     p.add_argument("--no-tasks", action="store_true", help="leave out the per-task tables")
     p.add_argument("--no-figures", action="store_true", help="html: leave out the figures")
+    p.add_argument("--figures", metavar="DIR",
+                   help="also write Fig. 1b and Fig. 4 as PNG files into DIR "
+                        "(PREFIX-scenes-solved.png, PREFIX-score-vs-onset.png)")
+    p.add_argument("--figure-prefix", default="mail", metavar="PREFIX",
+                   help="file-name prefix of --figures (default: %(default)s)")
     p.set_defaults(func=run)
 
 
@@ -135,6 +140,14 @@ def run(args) -> int:
     for s in scores.values():
         for w in s.warnings:
             print(f"warning: {w}", file=sys.stderr)
+    if args.figures:
+        from ..scoring.report import summary_figures
+
+        Path(args.figures).mkdir(parents=True, exist_ok=True)
+        for stem, (png, _) in summary_figures(list(scores.values())).items():
+            path = Path(args.figures) / f"{args.figure_prefix}-{stem}.png"
+            path.write_bytes(png)
+            print(f"wrote {path}", file=sys.stderr)
     if args.format == "html":
         out = args.output or str(Path(args.store).with_suffix(".html"))
         runs = store.runs() if hasattr(store, "runs") else []

@@ -16,7 +16,7 @@ from .scores import ArmScore
 from .tables import (Table, category_table, ci_table, condition_ci_table, coverage_table, route_table,
                      excluded_table, ladder_table, main_table, task_table)
 
-__all__ = ["default_pairs", "build_tables", "render_tables", "html_report"]
+__all__ = ["default_pairs", "build_tables", "render_tables", "summary_figures", "html_report"]
 
 
 def default_pairs(arms: Sequence[str], base: str | None = None) -> list[tuple[str, str]]:
@@ -116,6 +116,21 @@ def _figure_html(png: bytes, caption: str) -> str:
             f"<figcaption>{html.escape(caption)}</figcaption></figure>")
 
 
+def summary_figures(arms: Sequence[ArmScore]) -> dict[str, tuple[bytes, str]]:
+    """Fig. 1b and Fig. 4 of these arms as PNG bytes with their captions, by file stem."""
+    from .plots import png_bytes, scenes_solved, score_vs_onset
+
+    return {
+        "scenes-solved": (png_bytes(scenes_solved(arms)),
+                          "Scenes solved with every camera present (healthy) and after one "
+                          "visual role is lost at 30, 45 or 60% of the policy's own completion "
+                          "time (Fig. 1b)."),
+        "score-vs-onset": (png_bytes(score_vs_onset(arms)),
+                           "Score against interruption onset per lost role; the square at H is "
+                           "the healthy success (Fig. 4)."),
+    }
+
+
 def html_report(
     scores: Mapping[str, ArmScore],
     tables: Mapping[str, Table],
@@ -154,16 +169,9 @@ def html_report(
                 parts.append(f"<h2>{html.escape(heading)}</h2>")
             parts.append(tables[key].to_html())
     if figures and arms:
-        from .plots import png_bytes, scenes_solved, score_vs_onset
-
         parts.append("<h2>Figures</h2>")
-        parts.append(_figure_html(png_bytes(scenes_solved(arms)),
-                                  "Scenes solved with every camera present (healthy) and after "
-                                  "one visual role is lost at 30, 45 or 60% of the policy's own "
-                                  "completion time (Fig. 1b)."))
-        parts.append(_figure_html(png_bytes(score_vs_onset(arms)),
-                                  "Score against interruption onset per lost role; the square "
-                                  "at H is the healthy success (Fig. 4)."))
+        for png, caption in summary_figures(arms).values():
+            parts.append(_figure_html(png, caption))
     task_keys = [k for k in tables if k.startswith("tasks:")]
     if task_keys:
         parts.append("<h2>Per task and condition (Tables 9–12 layout)</h2>")
@@ -175,7 +183,8 @@ def html_report(
 
             parts.append(_figure_html(png_bytes(heatmap(scores[arm])),
                                       f"M_c,j per task and cell for {arm}."))
-    for key, heading in (("excluded", "Excluded rollouts"), ("coverage", "Coverage")):
+    for key, heading in (("routes", "Route accounting (App. F)"),
+                         ("excluded", "Excluded rollouts"), ("coverage", "Coverage")):
         if key in tables:
             parts.append(f"<h2>{heading}</h2>")
             parts.append(tables[key].to_html())

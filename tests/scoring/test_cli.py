@@ -71,6 +71,13 @@ def test_report_selection_base_and_formats(store_path, capsys, tmp_path):
                  "--resamples", "100"]) == 0
     page = html_path.read_text()
     assert page.count("data:image/png;base64,") == 4 and "cafe12" in page
+    figs = tmp_path / "figs"
+    assert main(["report", str(store_path), "--resamples", "0", "--figures", str(figs),
+                 "--figure-prefix", "run1"]) == 0
+    pngs = sorted(p.name for p in figs.iterdir())
+    assert pngs == ["run1-scenes-solved.png", "run1-score-vs-onset.png"]
+    assert all((figs / p).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    capsys.readouterr()
     assert main(["report", str(store_path), "--format", "csv", "--arms", "base"]) == 0
     rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
     assert {r["arm"] for r in rows} == {"base"} and len(rows) == 4 + 2 * 9 + 4
