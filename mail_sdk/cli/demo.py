@@ -2,8 +2,8 @@
 
 It is ``mail run`` on the packaged arms file (Base, Clean FT + prediction, Missing-view FT,
 MINT) followed by ``mail report``: the main table and the paired intervals are printed and a
-self-contained HTML report is written. Re-running resumes. The default subset finishes in
-about 15 minutes on a 2-core laptop; ``--full`` runs every bench scene of every task.
+self-contained HTML report is written. Re-running resumes. The default subset (4 scenes per
+task) took 6 min 42 s on 2 cores; ``--full`` runs every bench scene of every task (38 min 49 s).
 """
 
 from __future__ import annotations

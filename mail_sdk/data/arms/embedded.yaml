@@ -9,7 +9,7 @@
 # installed, name `persistworld` instead (see examples/arms/robocasa365.yaml).
 arms:
   - name: Base
-    description: reference policy fine-tuned on clean demonstrations only
+    description: reference policy trained on clean demonstrations only (base checkpoint)
     policy: {name: reference, config: {checkpoint: base}}
     query_interval: 8
     horizon: 16
