@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import zmq
 
-from mail_probe import CAMERAS, ProbePolicy, episode_observations, run_episode, spawn_probe
+from mail_probe import (CAMERAS, ProbePolicy, episode_observations, free_port, run_episode,
+                        spawn_probe)
 from mail_sdk import Frame, Observation, Provenance
 from mail_sdk.serving import RemotePolicyError, serve
 from mail_groot.client import GrootPolicy
@@ -378,11 +379,7 @@ def test_server_killed_mid_episode():
 
 
 def test_nothing_listening_fails_within_the_connect_timeout():
-    import socket
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
+    port = free_port()
     t0 = time.monotonic()
     with pytest.raises(RemotePolicyError, match=r"ping \(connect\): no reply within 0.5s"):
         GrootPolicy(port=port, connect_timeout_s=0.5)

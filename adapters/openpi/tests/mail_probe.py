@@ -198,3 +198,35 @@ def killed_server_run(protocol: str, tmp_path, client_config: dict):
                                                          cells=(), workers=0),
                                 on_result=kill_after_two)
             return sorted(store.rollouts(), key=lambda r: r.scene), summary
+
+
+def embedded_in_process_and_remote(protocol: str, tmp_path) -> dict:
+    """Healthy rollouts of the first embedded task with the reference policy (random init),
+    in-process and through `mail serve` + the ``protocol`` adapter on loopback.
+
+    Returns ``bench_outcomes``' ``{arm: {key: (fields, actions)}}`` for arms local / remote.
+    """
+    from mail_sdk import make_policy
+    from mail_sdk.plugins import get_manager
+    from mail_sdk.serving import serve
+
+    task = get_manager().make("suites", "embedded").tasks[0].name
+    server = serve(make_policy("reference"), protocol, port=0, name="reference").start()
+    try:
+        remote = {"name": protocol, "config": {"port": server.address[1]}}
+        _, out = bench_outcomes({"arms": [
+            {"name": "local", "policy": {"name": "reference"}},
+            {"name": "remote", "policy": remote}]}, tmp_path, suite="embedded", tasks=(task,),
+            scenes=1, cells=())
+    finally:
+        server.close()
+    return out
+
+
+def free_port() -> int:
+    """A loopback port nothing listens on (bound, then released)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

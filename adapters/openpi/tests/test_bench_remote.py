@@ -4,9 +4,9 @@ identical outcomes, rollout by rollout (healthy, T_healthy, the nine cells, acti
 import numpy as np
 import pytest
 
-from mail_probe import bench_outcomes, embedded_unavailable, killed_server_run
+from mail_probe import (bench_outcomes, embedded_in_process_and_remote,
+                        embedded_unavailable, killed_server_run)
 from mail_sdk import make_policy
-from mail_sdk.plugins import get_manager
 from mail_sdk.serving import serve
 
 ROUTES = {"wrist": {"predictor": {"name": "toy-hold"},
@@ -44,18 +44,7 @@ def test_server_killed_mid_run_errors_those_rollouts_and_the_run_goes_on(tmp_pat
 @pytest.mark.skipif(bool(embedded_unavailable()), reason=embedded_unavailable() or "ready")
 def test_embedded_suite_arm_in_process_and_over_openpi_is_identical(tmp_path):
     """Healthy rollouts of the first embedded task, reference policy (random init)."""
-    suite = get_manager().make("suites", "embedded")
-    task = suite.tasks[0].name
-    policy = make_policy("reference")
-    server = serve(policy, "openpi", port=0, name="reference").start()
-    try:
-        remote = {"name": "openpi", "config": {"port": server.address[1]}}
-        summary, out = bench_outcomes({"arms": [
-            {"name": "local", "policy": {"name": "reference"}},
-            {"name": "remote", "policy": remote}]}, tmp_path, suite="embedded", tasks=(task,),
-            scenes=1, cells=())
-    finally:
-        server.close()
+    out = embedded_in_process_and_remote("openpi", tmp_path)
     assert set(out["local"]) == set(out["remote"]) and out["local"]
     assert all(f[0] == "ok" and len(a) for f, a in out["local"].values()), out["local"]
     for key, (fields, actions) in out["local"].items():

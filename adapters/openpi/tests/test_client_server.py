@@ -12,8 +12,8 @@ from openpi_client import msgpack_numpy as upstream
 from openpi_client.websocket_client_policy import WebsocketClientPolicy
 from websockets.sync.server import serve as ws_serve
 
-from mail_probe import CAMERAS, ProbePolicy, episode_observations, run_episode, spawn_probe, \
-    spawned
+from mail_probe import CAMERAS, ProbePolicy, episode_observations, free_port, run_episode, \
+    spawn_probe, spawned
 from mail_sdk import CameraSpec, Frame, Observation, Provenance, Role
 from mail_sdk.check import check_policy
 from mail_sdk.serving import RemotePolicyError, serve
@@ -279,11 +279,7 @@ def test_server_killed_mid_episode():
 
 
 def test_nothing_listening_fails_fast():
-    import socket
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
+    port = free_port()
     t0 = time.monotonic()
     with pytest.raises(RemotePolicyError, match=f"cannot reach openpi server ws://127.0.0.1:{port}"
                                                 r" within 0.5s.*mail serve"):
