@@ -9,7 +9,7 @@ is paid once per interruption.
 
 Prints milliseconds per call and the ratios, for 84², 128² and 224² frames. The render
 baseline is a real MuJoCo render of robosuite Lift's wrist camera with the fast settings of
-``mail_sdk.sim.rendering`` (no multisampling, shadows or reflections).
+``mail_robosuite.rendering`` (no multisampling, shadows or reflections).
 """
 
 from __future__ import annotations
@@ -79,7 +79,7 @@ def render_costs(reps: int) -> dict[int, float] | None:
         import robosuite as suite
         from robosuite.controllers import load_composite_controller_config
 
-        from mail_sdk.sim.rendering import OffscreenRenderer
+        from mail_robosuite.rendering import OffscreenRenderer
     except Exception as e:  # noqa: BLE001
         print(f"(render baseline unavailable: {type(e).__name__}: {e})")
         return None

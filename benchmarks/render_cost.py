@@ -43,7 +43,7 @@ def measure(task: str, steps: int, size: int) -> dict[str, dict[str, float]]:
     """
     import robosuite
 
-    from mail_sdk.sim.suites import EmbeddedSuite
+    from mail_robosuite.suites import EmbeddedSuite
 
     fast_suite, slow_suite = EmbeddedSuite(image_size=size), EmbeddedSuite(fast_render=False,
                                                                           image_size=size)

@@ -3,6 +3,7 @@
 Importing this package loads no plugin and no model code; ``make_*`` loads plugins lazily.
 """
 
+from .errors import MailError
 from .plugins import (
     PluginError,
     get_manager,
@@ -13,13 +14,17 @@ from .plugins import (
     make_suite,
 )
 from .protocols import (
+    Closeable,
     Env,
     EnvSpec,
+    Forkable,
     Gate,
+    Instructed,
     Policy,
     PolicySpec,
     Prediction,
     Predictor,
+    Privileged,
     Scene,
     Suite,
     TaskSpec,
@@ -33,6 +38,7 @@ from .types import (
     Cell,
     Condition,
     Frame,
+    FrozenModel,
     Observation,
     Provenance,
     Role,
@@ -42,9 +48,10 @@ from .types import (
 __version__ = "0.1.0"
 
 __all__ = [
-    "CELLS", "ONSETS", "ActionChunk", "CameraSpec", "Cell", "Condition", "Env", "EnvSpec",
-    "Frame", "Gate", "Observation", "Policy", "PolicySpec", "Prediction", "Predictor",
-    "PluginError", "Provenance", "Role", "Scene", "Suite", "TaskSpec", "Verdict",
+    "CELLS", "ONSETS", "ActionChunk", "CameraSpec", "Cell", "Closeable", "Condition", "Env",
+    "EnvSpec", "Forkable", "Frame", "FrozenModel", "Gate", "Instructed", "MailError",
+    "Observation", "Policy", "PolicySpec", "Prediction", "Predictor", "PluginError",
+    "Privileged", "Provenance", "Role", "Scene", "Suite", "TaskSpec", "Verdict",
     "get_manager", "make_env", "make_gate", "make_policy", "make_predictor", "make_suite",
     "onset_step",
 ]

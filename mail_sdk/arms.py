@@ -28,13 +28,14 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from .errors import MailError
 from .types import Role
 
 __all__ = ["ArmsError", "PluginRef", "RouteSpec", "Routes", "Arm", "load_arms", "parse_arms",
            "check_arms"]
 
 
-class ArmsError(ValueError):
+class ArmsError(MailError, ValueError):
     """An arms file is invalid; the message names the file, the arm and the field."""
 
 

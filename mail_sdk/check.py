@@ -11,13 +11,28 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from .protocols import EnvSpec, Gate, Policy, PolicySpec, Prediction, Predictor, Verdict
+from .errors import MailError
+from .protocols import (
+    Env,
+    EnvSpec,
+    Forkable,
+    Gate,
+    Policy,
+    PolicySpec,
+    Prediction,
+    Predictor,
+    Scene,
+    Suite,
+    TaskSpec,
+    Verdict,
+    members,
+)
 from .types import ActionChunk, CameraSpec, Frame, Observation, Provenance, Role
 
 INSTRUCTION = "pick up the object"
 
 
-class CheckFailed(AssertionError):
+class CheckFailed(MailError, AssertionError):
     pass
 
 
@@ -119,7 +134,7 @@ def check_seed_determinism(policy) -> None:
 
 
 def check_mask_invariance(policy) -> None:
-    """A masked camera contributes nothing (eq. 9): what it showed cannot change the chunk."""
+    """A masked camera contributes nothing (eq. 11): what it showed cannot change the chunk."""
     if not policy.spec.supports_masks:
         return
     for c in policy.spec.cameras:
@@ -188,7 +203,140 @@ def check_gate_contract(gate) -> None:
             raise CheckFailed(f"check() returned {type(v).__name__}, not Verdict")
 
 
+# -- env and suite checks --------------------------------------------------------------------
+
+@dataclass
+class EnvUnderTest:
+    """An env with the scene it is checked on (and the task that scene belongs to)."""
+
+    env: object
+    scene: Scene
+    task: TaskSpec | None = None
+
+
+def check_suite_contract(suite) -> None:
+    if not isinstance(suite, Suite):
+        raise CheckFailed(f"{type(suite).__name__} is not a Suite: it lacks "
+                          f"{', '.join(m for m in members(Suite) if not hasattr(suite, m))}")
+    if not suite.tasks or not all(isinstance(t, TaskSpec) for t in suite.tasks):
+        raise CheckFailed("suite.tasks must be a non-empty tuple of TaskSpec")
+    for t in suite.tasks:
+        scenes = suite.scenes(t.name)
+        if not scenes or not all(isinstance(sc, Scene) for sc in scenes):
+            raise CheckFailed(f"suite.scenes({t.name!r}) must be a non-empty list of Scene")
+        wrong = [sc.key for sc in scenes if sc.suite != suite.name or sc.task != t.name]
+        if wrong:
+            raise CheckFailed(f"suite.scenes({t.name!r}) returned scenes of another suite or "
+                              f"task: {wrong[:3]}")
+
+
+def check_env_spec(t: EnvUnderTest) -> None:
+    env = t.env
+    if not isinstance(env, Env):
+        raise CheckFailed(f"{type(env).__name__} is not an Env: it lacks "
+                          f"{', '.join(m for m in members(Env) if not hasattr(env, m))}")
+    spec = env.spec
+    if not isinstance(spec, EnvSpec):
+        raise CheckFailed(f"env.spec must be an EnvSpec, got {type(spec).__name__}")
+    names = [c.name for c in spec.cameras]
+    if len(set(names)) != len(names):
+        raise CheckFailed(f"env.spec.cameras names a camera twice: {names}")
+    for key, (a, b) in spec.proprio_layout.items():
+        if not 0 <= a < b <= spec.proprio_dim:
+            raise CheckFailed(f"env.spec.proprio_layout[{key!r}] = [{a}, {b}) is outside the "
+                              f"{spec.proprio_dim}-D proprio")
+    if t.task is not None and t.task.cameras:
+        want = [(c.name, c.role, c.shape) for c in t.task.cameras]
+        have = [(c.name, c.role, c.shape) for c in spec.cameras]
+        if want != have:
+            raise CheckFailed(f"task {t.task.name!r} declares cameras {want} but its env has "
+                              f"{have}")
+
+
+def _reset(t: EnvUnderTest) -> None:
+    try:
+        t.env.reset(t.scene)
+    except Exception as e:  # noqa: BLE001
+        raise CheckFailed(f"reset({t.scene.key}) raised {type(e).__name__}: {e}") from e
+
+
+def _proprio(env, when: str) -> np.ndarray:
+    p = np.asarray(env.proprio())
+    if p.shape != (env.spec.proprio_dim,) or not np.all(np.isfinite(p)):
+        raise CheckFailed(f"proprio() {when} must be {env.spec.proprio_dim} finite numbers, got "
+                          f"shape {p.shape}")
+    return p
+
+
+def check_env_reset(t: EnvUnderTest) -> None:
+    _reset(t)
+    _proprio(t.env, "after reset")
+    if not isinstance(t.env.success(), (bool, np.bool_)):
+        raise CheckFailed("success() must return a bool")
+    if not isinstance(t.env.state_digest(), str):
+        raise CheckFailed("state_digest() must return a str")
+
+
+def check_env_render(t: EnvUnderTest) -> None:
+    _reset(t)
+    env = t.env
+    if env.render([]):
+        raise CheckFailed("render([]) returned images: an env renders only the cameras asked for")
+    for cams in [[c] for c in env.spec.cameras] + [list(env.spec.cameras)]:
+        names = [c.name for c in cams]
+        imgs = env.render(names)
+        if set(imgs) != set(names):
+            raise CheckFailed(f"render({names}) returned {sorted(imgs)}: exactly the cameras "
+                              "asked for, no more (an interrupted camera is never rendered)")
+        for c in cams:
+            try:
+                c.check_pixels(np.asarray(imgs[c.name]), "env.render")
+            except ValueError as e:
+                raise CheckFailed(str(e)) from e
+
+
+def _run(t: EnvUnderTest, n: int) -> str:
+    for _ in range(n):
+        t.env.step(np.zeros(t.env.spec.action_dim))
+    _proprio(t.env, "after a step")
+    return t.env.state_digest()
+
+
+def check_env_determinism(t: EnvUnderTest) -> None:
+    """Same scene + same actions ⇒ same state: the benchmark is paired (§3.2)."""
+    _reset(t)
+    start, a = t.env.state_digest(), _run(t, 5)
+    _reset(t)
+    if t.env.state_digest() != start:
+        raise CheckFailed(f"two resets to {t.scene.key} gave different states: every rollout "
+                          "must start from the frozen scene's exact state")
+    if _run(t, 5) != a:
+        raise CheckFailed("the same 5 actions from the same scene gave different states")
+
+
+def check_env_fork(t: EnvUnderTest) -> None:
+    """A Forkable env restores exactly: a fork continues as the original did."""
+    if not isinstance(t.env, Forkable):
+        return
+    _reset(t)
+    _run(t, 2)
+    blob = t.env.snapshot()
+    a = _run(t, 3)
+    t.env.restore(blob)
+    if _run(t, 3) != a:
+        raise CheckFailed("restore(snapshot()) then the same 3 actions gave another state: the "
+                          "snapshot misses part of the state (controller, gripper, Python-side)")
+
+
+ENV_CHECKS: list[Callable] = [check_env_spec, check_env_reset, check_env_render,
+                              check_env_determinism, check_env_fork]
+# A failure of these makes every later check repeat it.
+_FIRST = (check_policy_spec, check_predictor_contract, check_gate_contract, check_suite_contract,
+          check_env_spec)
+
+
 def run_checks(obj, checks: list[Callable]) -> list[CheckResult]:
+    """Run ``checks`` in order; a check that raises anything is a FAIL naming the exception."""
     results = []
     for check in checks:
         try:
@@ -196,8 +344,11 @@ def run_checks(obj, checks: list[Callable]) -> list[CheckResult]:
             results.append(CheckResult(check.__name__, True))
         except CheckFailed as e:
             results.append(CheckResult(check.__name__, False, str(e)))
-            if check in (check_policy_spec, check_predictor_contract, check_gate_contract):
-                break  # later checks would only repeat the same failure
+        except Exception as e:  # noqa: BLE001 — a plugin that raises is a finding, not a crash
+            results.append(CheckResult(check.__name__, False,
+                                       f"raised {type(e).__name__}: {e}"))
+        if not results[-1].ok and check in _FIRST:
+            break
     return results
 
 

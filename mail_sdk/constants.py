@@ -4,10 +4,10 @@ Every other module takes its defaults from here (the gates' configs subclass the
 so an arm that overrides a value overrides it everywhere it is used, and a reader with the
 paper open finds each number once. All models are frozen with ``extra="forbid"``.
 
-Equations are cited by the team's numbers with the paper's LaTeX label, e.g. "eq. 8
-(eq:wrist_consistency)", so they can be found in the source whatever the numbering.
+Equations are cited by the compiled paper's numbers with its LaTeX label, e.g. "eq. 10
+(eq:wrist_consistency)", so they can be found in the source too.
 
-The normalised visual disagreement ``D`` of eq. 8 is defined here too
+The normalised visual disagreement ``D`` of eq. 10 is defined here too
 (:func:`visual_disagreement`), because the wrist-consistency and visual-change diagnostics a
 world-model route emits and the thresholds below must mean the same thing for every route.
 """
@@ -53,7 +53,7 @@ class WorldModelRouteConstants(_Constants):
     """World-model route (Table 5, middle block): checked on every block from the first."""
 
     max_wrist_consistency: float = Field(
-        0.20, ge=0.0, description="max d^w = D(Î^w_q, I^w_q) (eq. 8, eq:wrist_consistency)")
+        0.20, ge=0.0, description="max d^w = D(Î^w_q, I^w_q) (eq. 10, eq:wrist_consistency)")
     max_visual_change: float = Field(
         0.35, ge=0.0, description="max D between consecutive predicted third-person frames")
     min_visual_change_moving: float = Field(
@@ -78,7 +78,7 @@ class WorldModelRouteConstants(_Constants):
 
 
 class CurriculumConstants(_Constants):
-    """The availability curriculum C of eq. 3 (eq:train; Table 5, bottom block; Appendix B)."""
+    """The availability curriculum C of eq. 4 (eq:train; Table 5, bottom block; Appendix B)."""
 
     p_healthy: float = Field(0.60, ge=0.0, le=1.0)
     p_wrist: float = Field(0.17, ge=0.0, le=1.0)
@@ -124,7 +124,7 @@ TABLE5 = MintConstants()
 
 
 def visual_disagreement(a: np.ndarray, b: np.ndarray) -> float:
-    """Normalised visual disagreement D(a, b) of eq. 8 (eq:wrist_consistency): mean |a − b| / 255.
+    """Normalised visual disagreement D(a, b) of eq. 10 (eq:wrist_consistency): mean |a − b| / 255.
 
     0 for identical images, 1 for black against white. Both images are uint8 (or values on
     the uint8 scale) of the same shape; a route that compares images of different sizes

@@ -1,4 +1,4 @@
-"""The availability curriculum C of missing-view fine-tuning (paper eq. 3, Table 5, App. B).
+"""The availability curriculum C of missing-view fine-tuning (paper eq. 4, Table 5, App. B).
 
 Framework-agnostic and numpy-only: it answers "which visual roles are available at frame t of
 episode e" and nothing else, so the same sampler drives the reference trainer, an openpi
@@ -25,7 +25,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from .constants import CurriculumConstants
-from .types import CameraSpec, Condition, Role, _Model
+from .types import CameraSpec, Condition, Role, FrozenModel
 
 __all__ = ["CurriculumConfig", "EpisodeAvailability", "AvailabilityCurriculum", "HEALTHY_ONLY"]
 
@@ -60,7 +60,7 @@ HEALTHY_ONLY = CurriculumConfig(p_healthy=1.0, p_wrist=0.0, p_third_person=0.0, 
 """All cameras always available: the clean fine-tune of the paper's matched control."""
 
 
-class EpisodeAvailability(_Model):
+class EpisodeAvailability(FrozenModel):
     """One episode's sampled pattern: the role availability m_t^r for every frame t."""
 
     length: int = Field(gt=0)

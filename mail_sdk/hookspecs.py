@@ -41,3 +41,11 @@ def register_suites(register):
 @hookspec
 def register_protocols(register):
     """Register wire protocols for ``mail serve`` (factory ``(served, config) -> server``)."""
+
+
+@hookspec
+def register_commands(register):
+    """Register ``mail`` subcommands (factory ``add_parser(subparsers)``, which adds one).
+
+    Called when ``mail`` builds its parser; a plugin's command is listed after the core's.
+    """

@@ -23,11 +23,12 @@ import pluggy
 from pydantic import BaseModel, ValidationError
 
 from . import hookspecs
+from .errors import MailError
 
 GROUP = "mail_sdk"
-KINDS = ("policies", "predictors", "gates", "envs", "suites", "protocols")
+KINDS = ("policies", "predictors", "gates", "envs", "suites", "protocols", "commands")
 SINGULAR = {"policies": "policy", "predictors": "predictor", "gates": "gate", "envs": "env",
-            "suites": "suite", "protocols": "protocol"}
+            "suites": "suite", "protocols": "protocol", "commands": "command"}
 
 __all__ = [
     "PluginError", "Registered", "PluginManager", "get_manager", "set_manager",
@@ -35,7 +36,7 @@ __all__ = [
 ]
 
 
-class PluginError(Exception):
+class PluginError(MailError):
     """A plugin is unknown, misconfigured or broken; the message says which and how to fix it."""
 
 
@@ -115,12 +116,10 @@ class PluginManager:
             return
         self._loaded = True
         for ep in md.entry_points(group=GROUP):
-            core = ep.dist is not None and _norm(ep.dist.name) == "mail-sdk"
-            if not core:  # the core's own plugins always load; the switches govern the rest
-                if self.allowlist is not None and ep.name not in self.allowlist:
-                    continue
-                if self.allowlist is None and not self.autoload:
-                    continue
+            if self.allowlist is not None and ep.name not in self.allowlist:
+                continue
+            if self.allowlist is None and not self.autoload:
+                continue
             if self.pm.has_plugin(ep.name):
                 continue
             dist = ep.dist.name if ep.dist else None
@@ -193,27 +192,52 @@ class PluginManager:
                           f"{', '.join(known) or '(none)'}{broken}")
 
     def make(self, kind: str, name: str, /, **config: Any) -> Any:
+        """Build ``name`` with ``config`` and check it against its protocol (Gymnasium's
+        ``make`` + ``check_env``): a constructor that raises, or an object that lacks a
+        member of the protocol, is one ``PluginError`` naming the plugin."""
         entry = self.get(kind, name)
         factory = entry.resolve()
         model = entry.config_model()
-        if model is None:
-            return factory(**config)
+        where = f"{SINGULAR[kind]} {name!r} (plugin {entry.plugin!r})"
+        args, kwargs = (), config
+        if model is not None:
+            try:
+                args, kwargs = (model.model_validate(config),), {}
+            except ValidationError as e:
+                raise PluginError(f"{where}: invalid config: {validation_summary(e)}") from None
         try:
-            cfg = model.model_validate(config)
-        except ValidationError as e:
-            raise PluginError(f"{SINGULAR[kind]} {name!r} (plugin {entry.plugin!r}): invalid config: "
-                              f"{validation_summary(e)}") from None
-        return factory(cfg)
+            obj = factory(*args, **kwargs)
+        except PluginError:
+            raise
+        except Exception as e:  # noqa: BLE001 — whatever a plugin raises, say whose it is
+            raise PluginError(f"{where}: constructor raised {type(e).__name__}: {e}") from e
+        problem = protocol_problem(kind, obj)
+        if problem:
+            raise PluginError(f"{where}: built a {type(obj).__name__}, which {problem}")
+        return obj
+
+
+def protocol_problem(kind: str, obj: Any) -> str | None:
+    """Why ``obj`` does not satisfy the protocol of ``kind`` (None: it does, or none applies)."""
+    from . import protocols as P
+
+    proto, spec = {"policies": (P.Policy, P.PolicySpec), "predictors": (P.Predictor, None),
+                   "gates": (P.Gate, None), "envs": (P.Env, P.EnvSpec),
+                   "suites": (P.Suite, None)}.get(kind, (None, None))
+    if proto is None:
+        return None
+    missing = [m for m in P.members(proto) if not hasattr(obj, m)]
+    if missing:
+        return f"is not a {proto.__name__}: it lacks {', '.join(missing)}"
+    if spec is not None and not isinstance(obj.spec, spec):
+        return f"declares spec of type {type(obj.spec).__name__}, not {spec.__name__}"
+    return None
 
 
 def validation_summary(e: ValidationError) -> str:
     """``field.path: message; …`` — how every config error in the SDK names its fields."""
     return "; ".join(f"{'.'.join(map(str, err['loc'])) or '(root)'}: {err['msg']}"
                      for err in e.errors())
-
-
-def _norm(dist: str) -> str:
-    return dist.lower().replace("_", "-").replace(".", "-")
 
 
 _manager: PluginManager | None = None

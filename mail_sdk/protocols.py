@@ -11,15 +11,16 @@ from typing import Literal, Mapping, Protocol, Sequence, runtime_checkable
 import numpy as np
 from pydantic import Field
 
-from .types import ActionChunk, CameraSpec, Observation, Role, _Model
+from .types import ActionChunk, CameraSpec, FrozenModel, Observation, Role
 
 __all__ = [
     "PolicySpec", "EnvSpec", "TaskSpec", "Scene", "Prediction", "Verdict",
     "Policy", "Predictor", "Gate", "Env", "Suite",
+    "Forkable", "Instructed", "Privileged", "Closeable", "members",
 ]
 
 
-class PolicySpec(_Model):
+class PolicySpec(FrozenModel):
     """What a policy declares about itself."""
 
     cameras: tuple[CameraSpec, ...]
@@ -27,7 +28,7 @@ class PolicySpec(_Model):
     horizon: int = Field(gt=0, description="action horizon h of a chunk")
     proprio_dim: int | None = None
     supports_masks: bool = Field(
-        False, description="missing cameras are masked out (eq. 9): their pixels cannot matter"
+        False, description="missing cameras are masked out (eq. 11): their pixels cannot matter"
     )
     weights: str | None = Field(
         None, description="identity of the weights behind the policy (e.g. a checkpoint digest); "
@@ -35,7 +36,7 @@ class PolicySpec(_Model):
     )
 
 
-class EnvSpec(_Model):
+class EnvSpec(FrozenModel):
     """What an environment provides: cameras with roles, action and proprio layout."""
 
     cameras: tuple[CameraSpec, ...]
@@ -51,16 +52,19 @@ class EnvSpec(_Model):
         return tuple(c for c in self.cameras if c.role is role)
 
 
-class TaskSpec(_Model):
-    """One task of a suite: horizon T_max in control steps, category, instruction."""
+class TaskSpec(FrozenModel):
+    """One task of a suite: horizon T_max in control steps, category, instruction, cameras."""
 
     name: str
     horizon: int = Field(gt=1)
     category: str
     instruction: str
+    cameras: tuple[CameraSpec, ...] = Field(
+        (), description="the task's cameras with their roles, in input order, as its env's "
+        "spec will declare them (empty: known only once an env is made)")
 
 
-class Scene(_Model):
+class Scene(FrozenModel):
     """A frozen scene's identity. Its settled state lives in the suite's scene store."""
 
     suite: str
@@ -74,15 +78,15 @@ class Scene(_Model):
         return f"{self.task}/{self.split}/{self.index:04d}"
 
 
-class Prediction(_Model):
-    """Candidate frames for the lost cameras and the route's diagnostics z_{q,k} (eq. 6)."""
+class Prediction(FrozenModel):
+    """Candidate frames for the lost cameras and the route's diagnostics z_{q,k} (eq. 8)."""
 
     frames: dict[str, np.ndarray]
     diagnostics: dict[str, float] = Field(default_factory=dict)
     generations: int = Field(0, ge=0, description="generated blocks so far (world-model routes)")
 
 
-class Verdict(_Model):
+class Verdict(FrozenModel):
     """A gate's ρ_q (the product of its checks, §4.3) and the checks that failed, by name."""
 
     accept: bool
@@ -130,12 +134,12 @@ class Gate(Protocol):
     ) -> Verdict:
         """Return ρ_q, the product of the route's checks (§4.3).
 
-        The core keeps c_q = c_{q-1} ∧ ρ_q (eq. 7)."""
+        The core keeps c_q = c_{q-1} ∧ ρ_q (eq. 9)."""
 
 
 @runtime_checkable
 class Env(Protocol):
-    """A simulator (or robot) that can start from a frozen scene and be forked exactly."""
+    """A simulator (or robot) that starts from a frozen scene and renders only what is asked."""
 
     spec: EnvSpec
 
@@ -151,15 +155,51 @@ class Env(Protocol):
 
     def success(self) -> bool: ...
 
+    def state_digest(self) -> str:
+        """A short hash of the simulator state, compared by the pre-onset audit."""
+
+    def close(self) -> None: ...
+
+
+# -- optional behaviour, declared (the engine tests isinstance, never probes attributes) -------
+
+@runtime_checkable
+class Forkable(Protocol):
+    """An env whose complete state can be saved and restored exactly, so a rollout forks."""
+
     def snapshot(self) -> bytes:
         """Complete state: simulator integration state and controller/gripper state."""
 
     def restore(self, snapshot: bytes) -> None: ...
 
-    def state_digest(self) -> str:
-        """A short hash of the simulator state, compared by the pre-onset audit."""
+
+@runtime_checkable
+class Instructed(Protocol):
+    """An env whose scene carries its own instruction (e.g. a RoboCasa kitchen's wording);
+    the policy gets it instead of the task's."""
+
+    def instruction(self) -> str: ...
+
+
+@runtime_checkable
+class Privileged(Protocol):
+    """A policy that reads simulator state (a scripted expert): bound to the env before each
+    reset; its rollouts are flagged and it is never a benchmark arm."""
+
+    def bind(self, env: Env) -> None: ...
+
+
+@runtime_checkable
+class Closeable(Protocol):
+    """A plugin holding resources (a connection, a GPU model): closed when its worker is done."""
 
     def close(self) -> None: ...
+
+
+def members(protocol: type) -> tuple[str, ...]:
+    """The attributes and methods a protocol requires, in declaration order."""
+    own = [n for n in vars(protocol) if not n.startswith("_")]
+    return tuple(dict.fromkeys([*getattr(protocol, "__annotations__", {}), *own]))
 
 
 @runtime_checkable

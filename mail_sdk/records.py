@@ -11,12 +11,12 @@ from typing import Any, Literal
 
 from pydantic import Field
 
-from .types import Cell, Condition, _Model
+from .types import Cell, Condition, FrozenModel
 
 Status = Literal["ok", "errored", "audit_failed"]
 
 
-class RolloutRecord(_Model):
+class RolloutRecord(FrozenModel):
     arm: str
     task: str
     scene: int = Field(ge=0)

@@ -1,12 +1,12 @@
 """Routing of missing views (paper §4.2–4.3): what the policy sees for each visual role.
 
-Per role r at query q (eq. 4)::
+Per role r at query q (eq. 5)::
 
     (I_q^r, 1)      if the camera delivered a frame           (m_q^r = 1)
     (Î_q^r, 1)      if it did not and the route is accepted    (m_q^r = 0, c_q^r = 1)
     (∅, 0)          otherwise                                  (m_q^r = 0, c_q^r = 0)
 
-with the route state c_q^r = c_{q−1}^r ∧ ρ_q^r, c_{q_f}^r = 1 (eq. 7): withdrawal is final for
+with the route state c_q^r = c_{q−1}^r ∧ ρ_q^r, c_{q_f}^r = 1 (eq. 9): withdrawal is final for
 the episode. One route per role serves all of that role's cameras, so the two third-person
 cameras are admitted and withdrawn together.
 
@@ -29,13 +29,14 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from .errors import MailError
 from .protocols import EnvSpec, Gate, Prediction, Predictor, Verdict
 from .types import CameraSpec, Frame, Observation, Provenance, Role
 
 __all__ = ["Route", "RouteState", "RouteRecord", "Router", "RoutingError"]
 
 
-class RoutingError(RuntimeError):
+class RoutingError(MailError, RuntimeError):
     """A predictor or gate broke its contract; the message names the route and the query."""
 
 
@@ -56,7 +57,7 @@ class Route:
 
 @dataclass
 class RouteState:
-    """c_q of one role (eq. 7): starts accepted at q_f, and once withdrawn stays withdrawn.
+    """c_q of one role (eq. 9): starts accepted at q_f, and once withdrawn stays withdrawn.
 
     Attributes:
         accepted: the current c_q.
@@ -71,7 +72,7 @@ class RouteState:
     failed: tuple[str, ...] = ()
 
     def update(self, verdict: Verdict, query: int, step: int) -> bool:
-        """c_q = c_{q−1} ∧ ρ_q (eq. 7); returns the new c_q."""
+        """c_q = c_{q−1} ∧ ρ_q (eq. 9); returns the new c_q."""
         if self.accepted and not verdict.accept:
             self.accepted = False
             self.withdrawn_query, self.withdrawn_step = query, step
@@ -105,7 +106,7 @@ class _Segment:
 
 
 class Router:
-    """Applies eq. 4 and eq. 7 to each query's delivered observation.
+    """Applies eq. 5 and eq. 9 to each query's delivered observation.
 
     Args:
         cameras: the cameras the policy sees, with their roles.
@@ -151,7 +152,7 @@ class Router:
         everything_lost = len(lost_roles) == len(self._roles)
         for role in self._roles:
             if role not in lost_roles:
-                self._segments.pop(role, None)  # the real frame is back (eq. 4, first case)
+                self._segments.pop(role, None)  # the real frame is back (eq. 5, first case)
                 continue
             lost = tuple(c for c in self._by_role[role]
                          if not observation.frames[c.name].available)
@@ -197,10 +198,10 @@ class Router:
         if not isinstance(verdict, Verdict):
             raise RoutingError(f"{where}: gate returned {type(verdict).__name__}, not Verdict")
         diag = {k: float(v) for k, v in pred.diagnostics.items()}
-        if not seg.state.update(verdict, observation.query, observation.step):  # eq. 7
+        if not seg.state.update(verdict, observation.query, observation.step):  # eq. 9
             return RouteRecord(name, "withdrawn", tuple(verdict.failed), diag, dt,
                                pred.generations)
-        for cam in lost:  # eq. 4, second case: every lost camera of the role, together
+        for cam in lost:  # eq. 5, second case: every lost camera of the role, together
             if cam.name not in pred.frames:
                 raise RoutingError(f"{where}: prediction lacks camera {cam.name!r} "
                                    f"(got {sorted(pred.frames)})")

@@ -22,8 +22,9 @@ from typing import Any, Callable, Mapping, Protocol, runtime_checkable
 import numpy as np
 from pydantic import Field, ValidationError
 
+from .errors import MailError
 from .protocols import Policy, PolicySpec
-from .types import ActionChunk, Frame, Observation, Provenance, _Model
+from .types import ActionChunk, Frame, FrozenModel, Observation, Provenance
 
 __all__ = [
     "RemotePolicyError", "EpisodeInfo", "ServedPolicy", "ProtocolServer", "serve",
@@ -33,7 +34,7 @@ __all__ = [
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
-class RemotePolicyError(RuntimeError):
+class RemotePolicyError(MailError, RuntimeError):
     """A remote policy failed: unreachable, timed out, server error, or a malformed reply.
 
     The message names the server, the query and the cause, so a rollout recorded as
@@ -41,7 +42,7 @@ class RemotePolicyError(RuntimeError):
     """
 
 
-class EpisodeInfo(_Model):
+class EpisodeInfo(FrozenModel):
     """Which client, episode and query a remote request belongs to (sent by MAIL adapters).
 
     Clients that do not send it (an upstream openpi or GR00T client) get one episode per

@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 __all__ = [
-    "ONSETS", "CELLS", "Role", "Condition", "Cell", "Provenance", "CameraSpec", "Frame",
+    "FrozenModel", "ONSETS", "CELLS", "Role", "Condition", "Cell", "Provenance", "CameraSpec", "Frame",
     "Observation", "ActionChunk", "onset_step",
 ]
 
@@ -24,7 +24,12 @@ ONSETS: tuple[float, ...] = (0.30, 0.45, 0.60)
 """Onset fractions f of the policy's own healthy completion time (§3.1)."""
 
 
-class _Model(BaseModel):
+class FrozenModel(BaseModel):
+    """The one base of the SDK's data: frozen, ``extra="forbid"``, numpy fields allowed.
+
+    Plugins derive their configs and records from it too, so every config error reads alike.
+    """
+
     model_config = ConfigDict(frozen=True, extra="forbid", arbitrary_types_allowed=True)
 
 
@@ -59,7 +64,7 @@ class Condition(str, enum.Enum):
         }[self]
 
 
-class Cell(_Model):
+class Cell(FrozenModel):
     """One interruption setting: a condition and an onset fraction (e.g. ``W30``)."""
 
     condition: Condition
@@ -114,7 +119,7 @@ class Provenance(str, enum.Enum):
     MISSING = "missing"
 
 
-class CameraSpec(_Model):
+class CameraSpec(FrozenModel):
     """A camera: its name in the environment, its role, its image shape (H, W)."""
 
     name: str
@@ -136,7 +141,7 @@ class CameraSpec(_Model):
             )
 
 
-class Frame(_Model):
+class Frame(FrozenModel):
     """One camera's input at one policy query.
 
     A missing frame carries no pixels (``None``), never a black or frozen image: how a
@@ -171,7 +176,7 @@ class Frame(_Model):
 
     @property
     def available(self) -> bool:
-        """The availability flag m̄ the policy sees (eq. 4): 1 for real or predicted pixels."""
+        """The availability flag m̄ the policy sees (eq. 5): 1 for real or predicted pixels."""
         return self.pixels is not None
 
     @classmethod
@@ -179,7 +184,7 @@ class Frame(_Model):
         return cls(camera=camera, pixels=None, provenance=Provenance.MISSING, step=step)
 
 
-class Observation(_Model):
+class Observation(FrozenModel):
     """What a policy receives at a query: frames by camera, proprioception, instruction."""
 
     frames: dict[str, Frame]
@@ -222,7 +227,7 @@ class Observation(_Model):
                 c.check_pixels(px, f"query {self.query}")
 
 
-class ActionChunk(_Model):
+class ActionChunk(FrozenModel):
     """A chunk of ``h`` actions, shape (h, action_dim), finite floats, plus metadata."""
 
     actions: np.ndarray

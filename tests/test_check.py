@@ -126,6 +126,73 @@ def test_cli_plugins_lists_distributions_with_versions():
     for line in ("thirdparty_fixture  (mail-thirdparty-fixture 0.0.1)",
                  "openpi  (mail-openpi 0.1.0)", "groot  (mail-groot 0.1.0)",
                  "flow  (mail-flow 0.1.0)", "persistworld  (mail-persistworld 0.1.0)",
-                 "gates  (mail-gates 0.1.0)", "builtins  (mail-sdk 0.1.0)"):
+                 "gates  (mail-gates 0.1.0)", "robosuite  (mail-robosuite 0.1.0)",
+                 "reference  (mail-reference 0.1.0)", "robocasa  (mail-robocasa 0.1.0)"):
         assert line in out.stdout
     assert "policies: hold-still, wrong-horizon" in out.stdout
+
+
+# -- envs and suites ---------------------------------------------------------------------------
+
+def test_cli_check_suite_runs_every_env_check_on_real_robosuite():
+    out = _mail("check", "suite", "embedded", "--task", "Lift")
+    assert out.returncode == 0, out.stdout + out.stderr
+    for name in ("check_suite_contract", "check_env_spec", "check_env_reset", "check_env_render",
+                 "check_env_determinism", "check_env_fork"):
+        assert f"ok   {name}" in out.stdout
+    assert "suite 'embedded' task 'Lift': all checks passed" in out.stdout
+
+
+def test_cli_check_env_needs_a_scene_and_says_so():
+    out = _mail("check", "env", "robosuite", "--suite", "embedded")
+    assert out.returncode == 2 and "give --suite SUITE and one --task TASK" in out.stdout
+
+
+def test_cli_check_a_constructor_that_raises_is_one_fail_line(tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("checkpoint: nope\n")
+    out = _mail("check", "policy", "reference", "--config", str(cfg))
+    assert out.returncode == 1 and "Traceback" not in out.stdout + out.stderr
+    assert out.stdout.startswith("FAIL make: policy 'reference' (plugin 'reference'): "
+                                 "constructor raised FileNotFoundError: reference checkpoint "
+                                 "'nope'")
+
+
+def _broken_env(**over):
+    """The toy suite's env with one behaviour broken (each check names that behaviour)."""
+    from mail_thirdparty_fixture.toybench import ToySuite
+
+    suite = ToySuite()
+    env = suite.make_env("reach")
+    for name, fn in over.items():
+        setattr(env, name, fn.__get__(env))
+    return check.EnvUnderTest(env, suite.scenes("reach")[0], suite.tasks[0])
+
+
+def test_env_rendering_a_camera_not_asked_for_fails():
+    t = _broken_env(render=lambda self, cams: {c.name: np.zeros(c.shape, np.uint8)
+                                               for c in self.spec.cameras})
+    r = {x.name: x for x in check.run_checks(t, check.ENV_CHECKS)}
+    assert not r["check_env_render"].ok
+    assert "render([]) returned images: an env renders only the cameras asked for" in \
+        r["check_env_render"].message
+
+
+def test_env_whose_reset_is_not_exact_fails_determinism():
+    from mail_thirdparty_fixture.toybench import ToyEnv
+
+    counter = iter(range(10**6))
+    t = _broken_env(state_digest=lambda self: f"{ToyEnv.state_digest(self)}-{next(counter)}")
+    r = {x.name: x for x in check.run_checks(t, check.ENV_CHECKS)}
+    assert not r["check_env_determinism"].ok
+    assert "two resets to reach/bench/0000 gave different states" in \
+        r["check_env_determinism"].message
+
+
+def test_a_plugin_that_raises_inside_a_check_is_a_fail_not_a_crash():
+    class RaisingGate:
+        def check(self, diagnostics, *, role, steps_since_onset, generations):
+            raise KeyError("flow_confidence")
+
+    (res,) = check.run_checks(RaisingGate(), [check.check_gate_contract])
+    assert not res.ok and res.message == "raised KeyError: 'flow_confidence'"

@@ -62,9 +62,16 @@ def test_example_packages_register_through_their_entry_points(manager):
     assert {"example_adapter", "example_world_model"} <= eps
 
 
-def test_setup_script_installs_the_examples():
+def test_setup_script_installs_the_examples_for_the_tests_only():
+    # Installed into .test-plugins/ (on the tests' path), never into the venv a user runs.
     text = (ROOT / "scripts" / "setup.sh").read_text()
-    assert "-e examples/custom_adapter" in text and "-e examples/custom_world_model" in text
+    assert "--target .test-plugins" in text
+    assert "examples/custom_adapter examples/custom_world_model" in text
+    venv = subprocess.run([str(ROOT / ".venv" / "bin" / "mail"), "plugins"], capture_output=True,
+                          text=True, env={k: v for k, v in os.environ.items()
+                                          if k != "PYTHONPATH"})
+    assert venv.returncode == 0, venv.stderr
+    assert "example_adapter" not in venv.stdout and "thirdparty_fixture" not in venv.stdout
 
 
 def test_remote_adapter_is_within_the_line_budget():
@@ -186,8 +193,8 @@ def test_coverage_gate_adds_its_check_to_table5():
 
 
 def test_toy_world_model_follows_the_commanded_motion():
-    # eq. 6: the prediction is conditioned on the executed chunk; the wrist view shifts with
-    # the gripper and the auxiliary wrist prediction is compared with the real one (eq. 8).
+    # eq. 7: the prediction is conditioned on the executed chunk; the wrist view shifts with
+    # the gripper and the auxiliary wrist prediction is compared with the real one (eq. 10).
     from mail_example_world_model.predictor import ToyWorldModelPredictor
     from mail_sdk.check import CHECK_ENV, make_observation
 
@@ -316,7 +323,7 @@ def test_tutorial1_remote_adapter_equals_in_process(store):
 
 @pytest.mark.slow
 def test_tutorial2_world_model_route_is_gated(store):
-    # eq. 4: predicted pixels are shown only while c_q = 1; eq. 7: once withdrawn, never again.
+    # eq. 5: predicted pixels are shown only while c_q = 1; eq. 9: once withdrawn, never again.
     for arm in ("servo + toy world model", "servo + toy world model (coverage gate)"):
         r = _by(store, arm)[("T", 0.3)]
         assert r.status == "ok", r.error
@@ -392,7 +399,7 @@ def test_tutorial3_report_with_paired_intervals(store):
 
 @pytest.mark.slow
 def test_reference_ablation_arm_runs_when_checkpoints_are_shipped(tmp_path, manager):
-    from mail_sdk.reference import CHECKPOINT_DIR
+    from mail_reference import CHECKPOINT_DIR
 
     if not (CHECKPOINT_DIR / "mvft.pt").is_file():
         pytest.skip(f"reference checkpoints not shipped yet ({CHECKPOINT_DIR}/mvft.pt; "

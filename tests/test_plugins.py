@@ -24,6 +24,12 @@ class Thing:
     def __init__(self, config):
         self.config = config
 
+    def start(self, lost, history, env):
+        pass
+
+    def predict(self, observation, executed):
+        pass
+
 
 class InlinePlugin:
     @hookimpl
@@ -43,6 +49,47 @@ def test_inline_plugin_registers_and_config_is_validated(bare_manager):
         plugins.make_predictor("flowish", gain="fast")
 
 
+def test_make_checks_what_it_built_against_the_protocol(bare_manager):
+    """Gymnasium's lesson: make never returns an arbitrary object, and says whose it is."""
+    class Half:  # a predictor without predict()
+        def start(self, lost, history, env):
+            pass
+
+    class Raises:
+        def __init__(self):
+            raise OSError("no such checkpoint /x.pt")
+
+    class NoSpec:  # spec of the wrong type
+        spec = {"cameras": []}
+
+        def reset(self, seed, instruction):
+            pass
+
+        def act(self, observation):
+            pass
+
+    class P:
+        @hookimpl
+        def register_predictors(self, register):
+            register("half", Half)
+
+        @hookimpl
+        def register_policies(self, register):
+            register("raises", Raises)
+            register("no-spec", NoSpec)
+
+    bare_manager.register(P(), name="contract")
+    with pytest.raises(PluginError, match=r"^predictor 'half' \(plugin 'contract'\): built a "
+                                          r"Half, which is not a Predictor: it lacks predict$"):
+        plugins.make_predictor("half")
+    with pytest.raises(PluginError, match=r"^policy 'raises' \(plugin 'contract'\): constructor "
+                                          r"raised OSError: no such checkpoint /x\.pt$"):
+        plugins.make_policy("raises")
+    with pytest.raises(PluginError, match=r"policy 'no-spec' .*declares spec of type dict, not "
+                                          r"PolicySpec"):
+        plugins.make_policy("no-spec")
+
+
 def test_unknown_name_did_you_mean(bare_manager):
     bare_manager.register(InlinePlugin(), name="inline")
     with pytest.raises(PluginError, match=r"unknown predictor 'flowsh'\. Did you mean 'flowish'\? "
@@ -55,6 +102,12 @@ def test_lazy_factory_imported_only_by_make(bare_manager, tmp_path, monkeypatch)
         class Target:
             def __init__(self, **kw):
                 self.kw = kw
+
+            def start(self, lost, history, env):
+                pass
+
+            def predict(self, observation, executed):
+                pass
     """))
     monkeypatch.syspath_prepend(str(tmp_path))
     bare_manager.register(InlinePlugin(), name="inline")
@@ -140,11 +193,14 @@ def test_allowlist_and_autoload_switch(monkeypatch, tmp_path):
 
 
 def test_real_entry_point_discovery_of_installed_distributions(manager):
-    """The five first-party distributions and the third-party fixture, found by entry point."""
+    """The first-party plugin distributions and the third-party fixture, found by entry point.
+
+    The core registers nothing itself: every plugin comes from its own distribution."""
     versions = manager.versions()
     dists = {v["distribution"] for v in versions.values()}
-    assert {"mail-sdk", "mail-openpi", "mail-groot", "mail-flow", "mail-persistworld",
-            "mail-gates", "mail-thirdparty-fixture"} <= dists
+    assert {"mail-robosuite", "mail-robocasa", "mail-reference", "mail-openpi", "mail-groot",
+            "mail-flow", "mail-persistworld", "mail-gates", "mail-thirdparty-fixture"} <= dists
+    assert "mail-sdk" not in dists
     assert versions["thirdparty_fixture"]["version"] == "0.0.1"
     assert manager.registry("policies")["hold-still"].distribution == "mail-thirdparty-fixture"
     assert manager.failures == []
@@ -153,7 +209,7 @@ def test_real_entry_point_discovery_of_installed_distributions(manager):
 def test_import_loads_no_plugin_and_no_torch():
     code = ("import sys, mail_sdk; heavy = [m for m in sys.modules if m.split('.')[0] in "
             "('torch', 'robosuite', 'mujoco', 'cv2', 'ray', 'mail_openpi', 'mail_groot', "
-            "'mail_flow', 'mail_persistworld', 'mail_gates', 'mail_thirdparty_fixture') "
-            "or m == 'mail_sdk.builtins']; print(heavy)")
+            "'mail_flow', 'mail_persistworld', 'mail_gates', 'mail_thirdparty_fixture', "
+            "'mail_robosuite', 'mail_robocasa', 'mail_reference')]; print(heavy)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

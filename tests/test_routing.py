@@ -1,4 +1,4 @@
-"""The router: eq. 4 (real / predicted / missing) and eq. 7 (withdrawal is final)."""
+"""The router: eq. 5 (real / predicted / missing) and eq. 9 (withdrawal is final)."""
 
 import numpy as np
 import pytest
@@ -56,7 +56,7 @@ class Threshold:
 
 
 def test_available_frames_pass_through_and_predictor_is_not_called():
-    # eq. 4 first case: m_q = 1 → the real frame, whatever the route could predict.
+    # eq. 5 first case: m_q = 1 → the real frame, whatever the route could predict.
     pred = Recorder()
     router = Router(CAMS, ENV, {Role.WRIST: Route(pred, Threshold(), "rec")})
     seen, records = router.route(obs(0), np.zeros((0, 7)))
@@ -74,7 +74,7 @@ def test_missing_role_gets_prediction_while_accepted_then_missing_for_good():
     for q in range(2, 7):
         seen, rec = router.route(obs(q, missing={"wrist"}), np.full((8, 7), q))
         got.append((seen.frames["wrist"].provenance, rec[Role.WRIST].state))
-    # eq. 4 second case for ρ = 1 (scores 1, 2); eq. 7: the first ρ = 0 (score 3) withdraws
+    # eq. 5 second case for ρ = 1 (scores 1, 2); eq. 9: the first ρ = 0 (score 3) withdraws
     # the route, and it stays withdrawn although the predictor is never asked again.
     assert got == [(Provenance.PREDICTED, "accepted"), (Provenance.PREDICTED, "accepted"),
                    (Provenance.MISSING, "withdrawn"), (Provenance.MISSING, "off"),
@@ -141,7 +141,7 @@ def test_all_vision_route_serves_each_role_under_B_and_no_route_means_missing():
     assert w.calls == [] and tp.calls == []
     assert allw.starts[0][0] == ["wrist"] and allt.starts[0][0] == ["left", "right"]
     assert all(f.provenance is Provenance.PREDICTED for f in seen.frames.values())
-    # Without any route every lost role stays missing (eq. 4, third case).
+    # Without any route every lost role stays missing (eq. 5, third case).
     bare = Router(CAMS, ENV)
     bare.route(obs(0), np.zeros((0, 7)))
     seen, rec = bare.route(obs(1, missing={"wrist"}), np.zeros((8, 7)))
@@ -161,7 +161,7 @@ def test_recovery_uses_real_frames_and_withdrawal_survives_it():
     router.route(obs(4, missing={"wrist"}), np.zeros((8, 7)))          # score 2 → withdrawn
     router.route(obs(5), np.zeros((8, 7)))
     seen, rec = router.route(obs(6, missing={"wrist"}), np.zeros((8, 7)))
-    assert rec[Role.WRIST].state == "off" and len(pred.starts) == 2    # eq. 7: final
+    assert rec[Role.WRIST].state == "off" and len(pred.starts) == 2    # eq. 9: final
     router.reset()                                                     # a new episode
     router.route(obs(0), np.zeros((0, 7)))
     seen, rec = router.route(obs(1, missing={"wrist"}), np.zeros((8, 7)))

@@ -18,7 +18,7 @@ class WorldModelGate:
 
     Checks, each named in ``Verdict.failed`` when it fails:
 
-    - ``wrist_consistency``: d^w = D(Î^w_q, I^w_q) ≤ 0.20 (eq. 8, eq:wrist_consistency), D the
+    - ``wrist_consistency``: d^w = D(Î^w_q, I^w_q) ≤ 0.20 (eq. 10, eq:wrist_consistency), D the
       normalised disagreement of :func:`mail_sdk.constants.visual_disagreement`;
     - ``visual_change``: change between consecutive predicted third-person frames ≤ 0.35
       (a jump is a hallucination);
@@ -29,7 +29,7 @@ class WorldModelGate:
     - ``generation_cap``: at most 8 generated blocks (64 steps); block 9 is rejected.
 
     A diagnostic that is missing or not finite fails its check. Withdrawal being permanent
-    (eq. 7) and the two third-person cameras being admitted together are the router's rules.
+    (eq. 9) and the two third-person cameras being admitted together are the router's rules.
 
     Args:
         config: thresholds; defaults are the paper's Table 5.

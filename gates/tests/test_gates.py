@@ -1,7 +1,7 @@
 """Gate semantics of Table 5 / Appendix B: tenancy, cap, each threshold in both directions.
 
 The gates are pure functions of their inputs (ρ_q, eq:reliability); irreversibility
-(c_q = c_{q-1} ∧ ρ_q, eq. 7) is the router's and is not tested here.
+(c_q = c_{q-1} ∧ ρ_q, eq. 9) is the router's and is not tested here.
 """
 
 from __future__ import annotations

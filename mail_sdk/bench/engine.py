@@ -5,7 +5,7 @@ min(query_interval, h) control steps, and at each fault onset T_f the rest of th
 chunk is discarded and the policy is queried at once (q_f). At a query the engine renders
 *only* the cameras that deliver a fresh frame at that step — an interrupted camera is never
 rendered, so its pixels cannot reach the policy or any predictor (leakage guard). The
-delivered observation goes through the Router (eq. 4, eq. 7) before the policy sees it.
+delivered observation goes through the Router (eq. 5, eq. 9) before the policy sees it.
 
 Everything a rollout needs travels in a ``RolloutJob`` (pure data), so the same job gives
 the same result in this process, in a pool worker or on a Ray actor.
@@ -25,22 +25,31 @@ import numpy as np
 from pydantic import Field
 
 from ..arms import Arm, PluginRef, RouteSpec
-from ..protocols import Env, EnvSpec, Scene, TaskSpec
+from ..errors import MailError
+from ..protocols import Closeable, Env, EnvSpec, Instructed, Privileged, Scene, TaskSpec
 from ..records import RolloutRecord
-from ..routing import Route, RouteRecord, Router, RoutingError
-from ..types import (ActionChunk, CameraSpec, Condition, Frame, Observation, Provenance, Role,
-                     _Model)
+from ..routing import Route, Router, RouteRecord, RoutingError
+from ..types import (
+    ActionChunk,
+    CameraSpec,
+    Condition,
+    Frame,
+    FrozenModel,
+    Observation,
+    Provenance,
+    Role,
+)
 from .faults import Delivery, FaultSchedule, capture_steps, query_plan
 
 __all__ = ["RolloutJob", "RolloutResult", "Trace", "Worker", "run_rollout", "policy_seed",
            "digest", "EngineError", "RolloutError"]
 
 
-class EngineError(RuntimeError):
+class EngineError(MailError, RuntimeError):
     """A plugin broke its contract during a rollout; the message says which and where."""
 
 
-class RolloutError(RuntimeError):
+class RolloutError(MailError, RuntimeError):
     """A rollout failed; the message starts with where (e.g. ``policy.act at query 3``)."""
 
 
@@ -68,7 +77,7 @@ def policy_seed(run_seed: int, task: str, scene: int) -> int:
     return int.from_bytes(h.digest(), "little") & 0x7FFFFFFF
 
 
-class RolloutJob(_Model):
+class RolloutJob(FrozenModel):
     """One rollout to run: arm, scene, condition, schedule, seed (pure data, picklable).
 
     Attributes:
@@ -206,7 +215,7 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
                 if s not in plan_set:
                     captures.setdefault(s, []).append(c)
     record_steps = t_max if first_fault is None else first_fault  # digests up to this step
-    privileged = bool(getattr(policy, "privileged", False))
+    privileged = isinstance(policy, Privileged)
 
     timings = {"policy_s": 0.0, "render_s": 0.0, "step_s": 0.0, "reset_s": 0.0}
     trace = Trace()
@@ -254,9 +263,8 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
     timings["reset_s"] = time.perf_counter() - r0
     initial = env.state_digest()
     instruction = job.task.instruction
-    getter = getattr(env, "instruction", None)
-    if callable(getter):
-        instruction = getter() or instruction
+    if isinstance(env, Instructed):
+        instruction = env.instruction() or instruction
     at[0] = "policy.bind"
     if privileged:
         policy.bind(env)
@@ -498,10 +506,9 @@ class Worker:
     def close(self) -> None:
         """Close every cached plugin that has ``close()`` and the env."""
         for obj in self._plugins.values():
-            close = getattr(obj, "close", None)
-            if callable(close):
+            if isinstance(obj, Closeable):
                 try:
-                    close()
+                    obj.close()
                 except Exception:  # noqa: BLE001
                     pass
         self._plugins.clear()

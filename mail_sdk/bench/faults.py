@@ -35,7 +35,8 @@ from typing import Iterable, Sequence
 
 from pydantic import Field, field_validator, model_validator
 
-from ..types import Cell, Condition, Role, _Model, onset_step
+from ..errors import MailError
+from ..types import Cell, Condition, FrozenModel, Role, onset_step
 
 __all__ = [
     "FaultKind", "FaultOp", "FaultSchedule", "Delivery", "ResolvedSchedule", "FaultError",
@@ -43,7 +44,7 @@ __all__ = [
 ]
 
 
-class FaultError(ValueError):
+class FaultError(MailError, ValueError):
     """A fault schedule is malformed; the message names the operator and the field."""
 
 
@@ -82,7 +83,7 @@ _PARAMS = {  # kind -> (required, allowed) parameter names
 _ROLE_ORDER = (Role.WRIST, Role.THIRD_PERSON)
 
 
-class FaultOp(_Model):
+class FaultOp(FrozenModel):
     """One operator: what happens to which roles, from when, for how long.
 
     Attributes:
@@ -203,7 +204,7 @@ class FaultOp(_Model):
             raise FaultError(f"fault operator {text!r}: {loc}{msg}") from None
 
 
-class FaultSchedule(_Model):
+class FaultSchedule(FrozenModel):
     """A composition of fault operators applied in one rollout."""
 
     ops: tuple[FaultOp, ...]

@@ -35,7 +35,7 @@ try:
     import gymnasium as gym
     from gymnasium import spaces
 except ImportError as e:  # pragma: no cover — listed in the test extra
-    raise ImportError("CameraFaultWrapper needs gymnasium: pip install gymnasium") from e
+    raise ImportError("CameraFaultWrapper needs gymnasium: pip install 'mail-sdk[gym]'") from e
 
 __all__ = ["CameraFaultWrapper", "find_cameras", "guess_role"]
 

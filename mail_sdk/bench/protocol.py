@@ -24,7 +24,8 @@ from typing import Callable, Sequence
 from pydantic import Field
 
 from ..arms import Arm
-from ..types import CELLS, Cell, Condition, _Model
+from ..errors import MailError
+from ..types import CELLS, Cell, Condition, FrozenModel
 from .audit import audit_prefix
 from .engine import RolloutJob, RolloutResult, Trace, policy_seed
 from .execution import Executor, make_executor
@@ -34,11 +35,11 @@ from .store import ResultsStore
 __all__ = ["BenchConfig", "RunSummary", "run_bench", "plan_units", "BenchError"]
 
 
-class BenchError(ValueError):
+class BenchError(MailError, ValueError):
     """A run cannot start as configured (unknown task, bad fault schedule, …)."""
 
 
-class BenchConfig(_Model):
+class BenchConfig(FrozenModel):
     """What a run covers and how it is executed (everything but the arms).
 
     Attributes:

@@ -27,6 +27,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from ..errors import MailError
 from ..records import RolloutRecord
 from ..types import Condition
 
@@ -60,7 +61,7 @@ _COLS = ("arm, task, scene, condition, onset, seed, fault, status, success, step
          "t_f, error, audit_divergence, wall_s, privileged, stats")
 
 
-class StoreError(RuntimeError):
+class StoreError(MailError, RuntimeError):
     """The store cannot be used as asked (another suite, a changed arm, a corrupt file)."""
 
 

@@ -1,4 +1,9 @@
-"""The ``mail`` command. Each subcommand lives in its own module with ``add_parser(sub)``."""
+"""The ``mail`` command. Each subcommand lives in its own module with ``add_parser(sub)``.
+
+The core's subcommands come first; plugins add theirs through ``register_commands``
+(``mail scenes`` from mail-robosuite, ``mail train`` and ``mail record-demos`` from
+mail-reference), exactly as a third party would.
+"""
 
 from __future__ import annotations
 
@@ -6,16 +11,30 @@ import argparse
 import importlib
 import sys
 
-# Subcommand modules, in the order ``mail --help`` lists them.
-COMMANDS = ["demo", "plugins", "check", "serve", "run", "report", "video", "demos", "train", "scenes"]
+# The core's subcommand modules, in the order ``mail --help`` lists them.
+COMMANDS = ["demo", "plugins", "check", "serve", "run", "report", "video"]
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from ..plugins import PluginError, get_manager
+
     parser = argparse.ArgumentParser(
         prog="mail", description="MAIL-Bench and MINT: VLA policies under mid-task camera loss.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
         importlib.import_module(f"mail_sdk.cli.{name}").add_parser(sub)
+    for name, entry in sorted(get_manager().registry("commands").items()):
+        if name in sub.choices:
+            print(f"warning: plugin {entry.plugin!r} registers command {name!r}, which the "
+                  f"core already has; ignored", file=sys.stderr)
+            continue
+        try:
+            entry.resolve()(sub)
+        except PluginError as e:  # one broken plugin must not break `mail`
+            print(f"warning: {e}", file=sys.stderr)
+        except Exception as e:  # noqa: BLE001
+            print(f"warning: command {name!r} of plugin {entry.plugin!r} cannot be added: "
+                  f"{type(e).__name__}: {e}", file=sys.stderr)
     return parser
 
 

@@ -1,4 +1,8 @@
-"""``mail check policy|predictor|gate NAME [--config FILE]``."""
+"""``mail check policy|predictor|gate|env|suite NAME [--config FILE]``.
+
+Every finding is one ``ok`` / ``FAIL`` line, never a traceback: a constructor that raises and a
+plugin that raises inside a check are findings too.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +13,9 @@ from ..plugins import PluginError, get_manager
 
 KIND = {"policy": ("policies", C.POLICY_CHECKS),
         "predictor": ("predictors", [C.check_predictor_contract]),
-        "gate": ("gates", [C.check_gate_contract])}
+        "gate": ("gates", [C.check_gate_contract]),
+        "env": ("envs", C.ENV_CHECKS),
+        "suite": ("suites", [C.check_suite_contract])}
 
 
 def add_parser(sub) -> None:
@@ -17,7 +23,31 @@ def add_parser(sub) -> None:
     p.add_argument("kind", choices=sorted(KIND))
     p.add_argument("name", help="registered plugin name (see `mail plugins`)")
     p.add_argument("--config", help="YAML file with the plugin's config")
+    p.add_argument("--suite", help="env: the suite whose scene it is reset to")
+    p.add_argument("--task", action="append",
+                   help="env: the task of that scene (required with env); suite: only this "
+                        "task's env is checked (repeatable; default: every task)")
     p.set_defaults(func=run)
+
+
+def _report(label: str, results: list[C.CheckResult]) -> bool:
+    for r in results:
+        print(f"{'ok  ' if r.ok else 'FAIL'} {r.name}{': ' + r.message if r.message else ''}")
+    ok = all(r.ok for r in results)
+    print(f"{label}: {'all checks passed' if ok else 'checks failed'}")
+    return ok
+
+
+def _env_checks(env, suite, task: str, label: str) -> bool:
+    spec = next(t for t in suite.tasks if t.name == task)
+    try:
+        return _report(label, C.run_checks(C.EnvUnderTest(env, suite.scenes(task)[0], spec),
+                                           C.ENV_CHECKS))
+    finally:
+        try:
+            env.close()
+        except Exception as e:  # noqa: BLE001
+            print(f"FAIL close: raised {type(e).__name__}: {e}")
 
 
 def run(args) -> int:
@@ -26,14 +56,28 @@ def run(args) -> int:
     if args.config:
         with open(args.config) as f:
             config = yaml.safe_load(f) or {}
+    if args.kind == "env" and (not args.suite or not args.task or len(args.task) != 1):
+        print("FAIL arguments: `mail check env` resets the env to a scene: give --suite "
+              "SUITE and one --task TASK")
+        return 2
+    m = get_manager()
     try:
-        obj = get_manager().make(kind, args.name, **config)
+        obj = m.make(kind, args.name, **config)
+        suite = m.make("suites", args.suite) if args.kind == "env" and args.suite else None
     except PluginError as e:
         print(f"FAIL make: {e}")
         return 1
-    results = C.run_checks(obj, checks)
-    for r in results:
-        print(f"{'ok  ' if r.ok else 'FAIL'} {r.name}{': ' + r.message if r.message else ''}")
-    ok = all(r.ok for r in results)
-    print(f"{args.kind} {args.name!r}: {'all checks passed' if ok else 'checks failed'}")
+    label = f"{args.kind} {args.name!r}"
+    if args.kind == "env":
+        return 0 if _env_checks(obj, suite, args.task[0], label) else 1
+    ok = _report(label, C.run_checks(obj, checks))
+    if args.kind == "suite" and ok:
+        for task in args.task or [t.name for t in obj.tasks]:
+            try:
+                env = obj.make_env(task)
+            except Exception as e:  # noqa: BLE001
+                print(f"FAIL make_env({task!r}): raised {type(e).__name__}: {e}")
+                ok = False
+                continue
+            ok &= _env_checks(env, obj, task, f"{label} task {task!r}")
     return 0 if ok else 1

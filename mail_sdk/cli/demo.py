@@ -12,10 +12,18 @@ import argparse
 from importlib import resources
 
 DEMO_SCENES = 4
+# Where each plugin the demo names comes from (folders of this repository).
+PROVIDERS = {("suites", "embedded"): "mail-robosuite[embedded]  (envs/robosuite)",
+             ("policies", "reference"): "mail-reference  (policies/reference)",
+             ("predictors", "flow"): "mail-flow  (predictors/flow)",
+             ("predictors", "tiny-world-model"): "mail-persistworld[tiny]  "
+                                                 "(predictors/persistworld)",
+             ("gates", "flow"): "mail-gates  (gates)",
+             ("gates", "world-model"): "mail-gates  (gates)"}
 
 
 def arms_file() -> str:
-    """The packaged standard arms of the embedded suite (also at examples/arms/embedded.yaml)."""
+    """The packaged standard arms of the embedded suite (examples/arms/embedded.yaml links here)."""
     return str(resources.files("mail_sdk") / "data" / "arms" / "embedded.yaml")
 
 
@@ -33,9 +41,36 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
+def missing_plugins(manager=None) -> list[str]:
+    """What the demo needs that is not installed, one line each with its distribution."""
+    from ..arms import load_arms
+    from ..plugins import SINGULAR, get_manager
+
+    m = manager or get_manager()
+    needed = {("suites", "embedded")}
+    for arm in load_arms(arms_file()):
+        needed.add(("policies", arm.policy.name))
+        for _, route in arm.routes.items():
+            needed |= {("predictors", route.predictor.name), ("gates", route.gate.name)}
+    return [f"{SINGULAR[kind]} {name!r}: "
+            f"{PROVIDERS.get((kind, name), 'not installed')}"
+            for kind, name in sorted(needed) if name not in m.registry(kind)]
+
+
 def run(args) -> int:
+    import sys
+
     from . import report as report_cmd
     from . import run as run_cmd
+
+    missing = missing_plugins()
+    if missing:
+        print("error: `mail demo` needs plugins that are not installed:\n  "
+              + "\n  ".join(missing) + "\ninstall everything it needs with `bash "
+              "scripts/setup.sh`, or into your own environment: pip install -e "
+              "'.[demo]' -e 'envs/robosuite[embedded]' -e policies/reference -e "
+              "predictors/flow -e 'predictors/persistworld[tiny]' -e gates", file=sys.stderr)
+        return 2
 
     scenes = None if args.full else args.scenes
     run_args = argparse.Namespace(

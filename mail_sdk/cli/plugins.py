@@ -25,6 +25,10 @@ def run(args) -> int:
                                       for p in regs},
                           "failures": [f.__dict__ for f in m.failures]}, indent=2))
         return 1 if m.failures else 0
+    if not regs and not m.failures:
+        print("no plugins installed: the core alone registers no simulator, policy, predictor "
+              "or gate (install e.g. mail-robosuite and mail-reference; README, \"Installing "
+              "the pieces\")")
     for plugin in sorted(regs):
         v = versions.get(plugin, {})
         print(f"{plugin}  ({v.get('distribution') or 'inline'} {v.get('version') or ''})".rstrip())

@@ -17,7 +17,7 @@ from typing import Sequence
 import numpy as np
 from pydantic import Field
 
-from ..types import _Model
+from ..types import FrozenModel
 from .scores import CELL_NAMES, Outcomes
 
 __all__ = ["Interval", "BootstrapResult", "resample_indices", "resampled_scores",
@@ -26,7 +26,7 @@ __all__ = ["Interval", "BootstrapResult", "resample_indices", "resampled_scores"
 N_FEATURES = 2 + 2 * len(CELL_NAMES)
 
 
-class Interval(_Model):
+class Interval(FrozenModel):
     """A point estimate and its percentile bootstrap interval."""
 
     estimate: float
@@ -77,7 +77,7 @@ def resampled_scores(features: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray,
     return H.T, M.transpose(2, 0, 1), S.T
 
 
-class BootstrapResult(_Model):
+class BootstrapResult(FrozenModel):
     """Bootstrap replicates of every arm's scores, on shared (paired) resamples.
 
     Arrays: ``s_mail`` (A, B), ``h`` (A, B), ``m`` (A, B, 9) (suite means of M_{c,j}),

@@ -24,7 +24,7 @@ import numpy as np
 from pydantic import Field
 
 from ..records import RolloutRecord
-from ..types import CELLS, Condition, _Model
+from ..types import CELLS, Condition, FrozenModel
 
 __all__ = [
     "CELL_NAMES", "COLUMNS", "SUCCESS", "FAILURE", "EXCLUDED", "MISSING", "NOT_RUN",
@@ -46,7 +46,7 @@ class CoverageWarning(UserWarning):
     """Raised (as a warning) when a run lacks rollouts the suite calls for."""
 
 
-class TaskInfo(_Model):
+class TaskInfo(FrozenModel):
     """What scoring needs to know about a task of the suite."""
 
     n_scenes: int = Field(gt=0, description="n_j: the suite's number of frozen scenes")
@@ -71,7 +71,7 @@ def task_info_from(info: Mapping[str, Any]) -> dict[str, TaskInfo]:
     return out
 
 
-class Exclusion(_Model):
+class Exclusion(FrozenModel):
     """A rollout left out of the scores (errored or failed the audit), with its reason."""
 
     arm: str
@@ -83,7 +83,7 @@ class Exclusion(_Model):
     reason: str
 
 
-class TaskScore(_Model):
+class TaskScore(FrozenModel):
     """Eq. 2 for one arm and task, with the counts behind every ratio."""
 
     task: str
@@ -105,7 +105,7 @@ class TaskScore(_Model):
         return self.n_healthy > 0
 
 
-class CategoryScore(_Model):
+class CategoryScore(FrozenModel):
     """Means over the tasks of one category (paper Table 2, Appendix C)."""
 
     category: str
@@ -117,7 +117,7 @@ class CategoryScore(_Model):
     S: float
 
 
-class ArmScore(_Model):
+class ArmScore(FrozenModel):
     """An arm's scores over the suite: per task, per category, and S_MAIL."""
 
     arm: str
@@ -139,7 +139,7 @@ class ArmScore(_Model):
         return self.n_missing == 0
 
 
-class Outcomes(_Model):
+class Outcomes(FrozenModel):
     """Scene-level outcome codes, the common input of the scores and the bootstrap.
 
     ``codes[task]`` has shape (n_arms, n_j, 10): column 0 the healthy rollout, columns 1–9 the

@@ -587,7 +587,7 @@ def route_table(records: Sequence, arms: Sequence[str] | None = None, *,
     """Route accounting per arm and cell over the counted (``ok``) fault rollouts (App. F).
 
     Per (rollout, lost role) the engine records how many queries from q_f on were served by
-    the route's prediction or left missing, where and why the route was withdrawn (eq. 7),
+    the route's prediction or left missing, where and why the route was withdrawn (eq. 9),
     the world-model generations and the predictor's time. Returns None when no rollout of
     ``arms`` ran a route.
     """
@@ -637,7 +637,7 @@ def route_table(records: Sequence, arms: Sequence[str] | None = None, *,
     return Table(
         caption="Route accounting. Per arm and cell over the counted fault rollouts: the share "
                 "of post-onset queries whose lost view was served by a prediction, the share "
-                "of routes withdrawn (eq. 7) and the checks that failed, world-model "
+                "of routes withdrawn (eq. 9) and the checks that failed, world-model "
                 "generations and predictor seconds per rollout, predictor ms per served "
                 "query, and policy ms per query for comparison.",
         label=label,

@@ -22,6 +22,8 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from ..errors import MailError
+
 __all__ = ["Seen", "Tile", "compose_frame", "VideoWriter", "ReplayMismatch", "ReplayReport",
            "rerender", "rollout_video", "PROVENANCE_COLORS"]
 
@@ -44,7 +46,7 @@ class Seen:
 
     @property
     def available(self) -> bool:
-        """The availability flag m the policy sees (eq. 4)."""
+        """The availability flag m the policy sees (eq. 5)."""
         return self.provenance != "missing"
 
 
@@ -239,7 +241,7 @@ class VideoWriter:
 
 # -- re-rendering through the bench engine ---------------------------------------------------
 
-class ReplayMismatch(RuntimeError):
+class ReplayMismatch(MailError, RuntimeError):
     """The re-rendered episode differs from the stored rollout (the message says where)."""
 
 

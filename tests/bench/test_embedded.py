@@ -81,7 +81,7 @@ def test_resuming_with_a_retrained_checkpoint_is_refused(embedded, tmp_path):
     import shutil
 
     from mail_sdk.bench.store import StoreError
-    from mail_sdk.reference import CHECKPOINT_DIR
+    from mail_reference import CHECKPOINT_DIR
 
     ckpt = tmp_path / "policy.pt"
     shutil.copy(CHECKPOINT_DIR / "base.pt", ckpt)

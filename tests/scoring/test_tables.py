@@ -217,7 +217,7 @@ def test_route_table_accounts_served_withdrawn_generations_and_cost():
     (row,) = [[c.plain() for c in r] for r in t.rows]
     assert row[:4] == ["mint", "T30", "2", "wm/gate"]
     assert row[4] == "0.833"           # 10 of 12 post-onset queries served by a prediction
-    assert row[5] == "0.500"           # one of two routes withdrawn (eq. 7) ...
+    assert row[5] == "0.500"           # one of two routes withdrawn (eq. 9) ...
     assert row[6] == "generation_cap (1)"  # ... at the generation cap
     assert row[7] == "6.00" and row[8] == "0.300"  # generations and predictor s per rollout
     assert row[9] == "60.0" and row[10] == "20.0"  # ms per served query; policy ms per query

@@ -41,7 +41,7 @@ class GrootPolicy:
 
     Missing cameras travel as a zero image plus ``availability.<video key> = False``
     (sent to ``mail serve`` always, to other servers when ``send_availability``), for a
-    MINT-patched server that masks them (eq. 9).
+    MINT-patched server that masks them (eq. 11).
     """
 
     class Config(BaseModel):

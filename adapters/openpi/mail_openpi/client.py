@@ -55,7 +55,7 @@ class OpenPIPolicy:
     Missing cameras travel as a zero image of the request size plus availability 0 under
     ``"observation/availability"``; a server running
     :class:`mail_openpi.openpi_transform.MaskMissingCameras` turns the flags into openpi's
-    ``image_mask``, so a MINT-fine-tuned policy drops those cameras' tokens (eq. 9).
+    ``image_mask``, so a MINT-fine-tuned policy drops those cameras' tokens (eq. 11).
 
     Seeding: a ``mail serve`` server resets the served policy with the benchmark seed. An
     upstream openpi server draws its noise from its own RNG and has no reset: for paired

@@ -1,4 +1,4 @@
-"""openpi-side input transform: MAIL availability flags → openpi ``image_mask`` (eq. 9).
+"""openpi-side input transform: MAIL availability flags → openpi ``image_mask`` (eq. 11).
 
 Runs *inside an openpi policy server*, so this module needs numpy and the standard library
 only (no mail_sdk, no pydantic, no websockets): copy this one file into a server image
@@ -108,7 +108,7 @@ def apply_image_masks(inputs: dict, flags: Mapping[str, bool],
             raise ValueError(f"image_names maps {request_key!r} to {name!r}, which the Inputs "
                              f"transform did not produce (it has {sorted(images)})")
         if not available:
-            # Zero placeholder plus mask 0: the pixels cannot matter (eq. 9).
+            # Zero placeholder plus mask 0: the pixels cannot matter (eq. 11).
             images[name] = np.zeros_like(np.asarray(images[name]))
             masks[name] = np.False_
         else:

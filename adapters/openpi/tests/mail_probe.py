@@ -3,7 +3,7 @@
 Pixels (per-camera channel means), availability, proprio, instruction, query index and a
 seeded RNG all enter the chunk, so "same chunk bit for bit" through a wire protocol means
 every input arrived intact and the server-side policy was reset with the same seed.
-Masked cameras contribute nothing (supports_masks=True, eq. 9).
+Masked cameras contribute nothing (supports_masks=True, eq. 11).
 
 Run as a script to serve it: ``python mail_probe.py PROTOCOL`` prints
 ``serving probe over PROTOCOL on HOST:PORT`` (used by the killed-server tests).

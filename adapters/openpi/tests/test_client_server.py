@@ -104,7 +104,7 @@ def test_the_seed_reaches_the_served_policy(probe_server):
 
 
 def test_checker_passes_through_the_wire(probe_server):
-    """`mail check`'s suite (all availability patterns, seed determinism, eq. 9 masks)."""
+    """`mail check`'s suite (all availability patterns, seed determinism, eq. 11 masks)."""
     remote = client(probe_server[1].address[1])
     failed = [r for r in check_policy(remote) if not r.ok]
     assert not failed, failed

@@ -1,4 +1,4 @@
-"""The openpi-side transform: availability flags → image_mask (eq. 9), numpy only."""
+"""The openpi-side transform: availability flags → image_mask (eq. 11), numpy only."""
 
 import subprocess
 import sys
@@ -44,7 +44,7 @@ def test_unavailable_camera_is_masked_and_zeroed():
 
 
 def test_masked_pixels_cannot_reach_the_model():
-    """Eq. 9: with m = 0, what the camera showed leaves the model inputs unchanged."""
+    """Eq. 11: with m = 0, what the camera showed leaves the model inputs unchanged."""
     t = MaskMissingCameras(robocasa_inputs, ROBOCASA365_IMAGE_NAMES)
     a, b = t(request(False, wrist_value=0)), t(request(False, wrist_value=255))
     for name in a["image"]:

@@ -2,7 +2,7 @@
 
 A gate is a pure function of a route's diagnostics (``mail_sdk.protocols.Gate``): it returns
 ρ_q (eq:reliability) as a ``Verdict`` naming the checks that failed. Making the withdrawal
-permanent (c_q = c_{q−1} ∧ ρ_q, eq. 7) is the router's job, not the gate's.
+permanent (c_q = c_{q−1} ∧ ρ_q, eq. 9) is the router's job, not the gate's.
 """
 
 from __future__ import annotations

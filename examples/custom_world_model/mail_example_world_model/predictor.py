@@ -6,7 +6,7 @@ real robot's runtime would have:
 * ``start(lost, history, env)`` at the interruption query q_f: the cameras that stopped, the
   observations delivered before (real frames only) and the env's spec (camera roles, proprio
   layout, control rate). Here: initialise the rollout memory M from the last real frame of
-  every view (eq. 6, eq:wm).
+  every view (eq. 7, eq:wm).
 * ``predict(observation, executed)`` at every query q ≥ q_f: the current observation (lost
   cameras missing, surviving cameras real) and the actions executed since the previous query,
   a^{(q−1)}. Return a ``Prediction``: a frame for each lost camera, the route's diagnostics
@@ -14,7 +14,7 @@ real robot's runtime would have:
 
 The diagnostics are named as the built-in ``world-model`` gate reads them (Table 5), with D
 the normalised visual disagreement of ``mail_sdk.constants.visual_disagreement``:
-``wrist_consistency`` d^w = D(Î^w_q, I^w_q) (eq. 8) from an auxiliary prediction of the real
+``wrist_consistency`` d^w = D(Î^w_q, I^w_q) (eq. 10) from an auxiliary prediction of the real
 wrist view, ``visual_change`` D(Î_q, M_{q−1}) over the lost views, ``moving`` (0/1, from
 proprio), ``ood_fraction`` (share of lost fixed views where the gripper projects outside the
 image: conditioning the model cannot use); plus ``valid_fraction`` for this package's own gate.
@@ -90,7 +90,7 @@ class ToyWorldModelPredictor:
             "valid_fraction": float(min(info[f"valid/{n}"] for n in lost)),
         }
         real_wrist = [n for n in self.wrist if n not in lost and observation.frames[n].available]
-        if real_wrist:  # eq. 8: the auxiliary wrist prediction against the real wrist view
+        if real_wrist:  # eq. 10: the auxiliary wrist prediction against the real wrist view
             diagnostics["wrist_consistency"] = float(np.mean(
                 [visual_disagreement(predicted[n], observation.frames[n].pixels)
                  for n in real_wrist]))

@@ -1,4 +1,4 @@
-"""Farneback optical-flow extrapolation of a lost camera (MINT flow route, eq. 5 / eq:flow).
+"""Farneback optical-flow extrapolation of a lost camera (MINT flow route, eq. 6 / eq:flow).
 
 Registered as predictor ``flow`` (``make_predictor("flow", **config)``); the class is
 :class:`mail_flow.predictor.FlowPredictor`, checked by the gate ``flow`` of mail-gates. Used

@@ -6,5 +6,5 @@ from mail_sdk.hookspecs import hookimpl
 @hookimpl
 def register_predictors(register):
     register("flow", "mail_flow.predictor:FlowPredictor",
-             description="Farneback optical-flow extrapolation of the lost cameras (eq. 5); "
+             description="Farneback optical-flow extrapolation of the lost cameras (eq. 6); "
                          "wrist and all-vision loss")

@@ -1,4 +1,4 @@
-"""The optical-flow route of MINT (paper §4.2 "Optical-flow prediction", eq. 5 / eq:flow).
+"""The optical-flow route of MINT (paper §4.2 "Optical-flow prediction", eq. 6 / eq:flow).
 
 From the last two available frames of a lost camera the route estimates Farnebäck flow
 F = Flow(I_{q_f−2}, I_{q_f−1}) once, at the interruption, and at every later query q serves
@@ -57,7 +57,7 @@ def _source(flow: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def warp(frame: np.ndarray, flow: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
-    """Warp(I, F, k) of eq. 5: ``frame`` extrapolated ``k`` flow intervals.
+    """Warp(I, F, k) of eq. 6: ``frame`` extrapolated ``k`` flow intervals.
 
     Returns the warped uint8 image and the boolean mask of pixels whose source lies inside the
     image (its pixel extent, centres ±½). Pixels without a valid source repeat the nearest
@@ -110,7 +110,7 @@ class _CameraState:
 
 
 class FlowPredictor:
-    """Farnebäck extrapolation of the lost cameras (eq. 5) with flow-confidence diagnostics.
+    """Farnebäck extrapolation of the lost cameras (eq. 6) with flow-confidence diagnostics.
 
     Terms of the flow confidence C_k = P · D_k · V_k, with κ the extrapolation horizon in flow
     intervals (κ = k = q − q_f + 1 under hard missing with ``horizon="queries"``):
@@ -153,7 +153,7 @@ class FlowPredictor:
         single_frame_consistency: float = Field(
             0.0, ge=0.0, le=1.0, description="P when only one frame of the camera exists")
         horizon: Literal["queries", "control_steps"] = Field(
-            "queries", description="count κ in policy queries (eq. 5) or in control steps, "
+            "queries", description="count κ in policy queries (eq. 6) or in control steps, "
                                    "which accounts for the chunk cut short at onset")
         eef_pos_key: str = "eef_pos"
         eef_quat_key: str = "eef_quat"
@@ -185,7 +185,7 @@ class FlowPredictor:
         self._cams = {cam.name: self._start_camera(cam, history) for cam in lost}
 
     def predict(self, observation: Observation, executed: np.ndarray) -> Prediction:
-        """Warp each lost camera's last frame to query ``observation.query`` (eq. 5)."""
+        """Warp each lost camera's last frame to query ``observation.query`` (eq. 6)."""
         if self._motion is None:
             raise RuntimeError("flow predictor: predict() called before start()")
         self._motion.update(observation.proprio)

@@ -1,4 +1,4 @@
-"""The flow route (eq. 5, eq:flow) on synthetic scenes with known motion.
+"""The flow route (eq. 6, eq:flow) on synthetic scenes with known motion.
 
 A translating scene is a crop window sliding over a smooth random texture by an integer
 number of pixels per query, so the true next frames are known exactly.
@@ -79,7 +79,7 @@ def interior_error(a: np.ndarray, b: np.ndarray, margin: int) -> float:
 
 @pytest.mark.parametrize("v", [(2, 1), (-3, 0), (0, 4)])
 def test_translating_scene_predicts_next_frames_with_small_error(v):
-    # eq. 5: Î_q = Warp(I_{q_f−1}, F, q − q_f + 1); with q_f = 2 the frame at query q is scene(q).
+    # eq. 6: Î_q = Warp(I_{q_f−1}, F, q − q_f + 1); with q_f = 2 the frame at query q is scene(q).
     p = started([scene(0, v), scene(1, v)])
     for q in range(2, 6):
         pred = p.predict(obs(q, {}), NO_ACTIONS)
@@ -175,7 +175,7 @@ def test_control_step_horizon_accounts_for_the_chunk_cut_at_onset():
     assert pred.diagnostics["horizon"] == pytest.approx(5 / 8)
     assert interior_error(pred.frames[WRIST.name], scene(13 / 8, v), 16) < 2.0
     q = started([scene(0, v), scene(1, v)]).predict(obs(2, {}, step=13), NO_ACTIONS)
-    assert q.diagnostics["horizon"] == 1.0                      # eq. 5's query count
+    assert q.diagnostics["horizon"] == 1.0                      # eq. 6's query count
 
 
 def test_all_vision_loss_serves_both_third_person_cameras():

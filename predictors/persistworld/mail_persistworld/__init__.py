@@ -1,4 +1,4 @@
-"""Action-conditioned world-model route of MINT (eq. 6 / eq:wm): PersistWorld adapter, tiny model.
+"""Action-conditioned world-model route of MINT (eq. 7 / eq:wm): PersistWorld adapter, tiny model.
 
 Registered predictors:
 

@@ -1,6 +1,6 @@
 """The world-model backend contract: one call that generates a block of multi-view frames.
 
-The adapter (:mod:`mail_persistworld.predictor`) owns everything eq. 6 (eq:wm) needs around
+The adapter (:mod:`mail_persistworld.predictor`) owns everything eq. 7 (eq:wm) needs around
 the model — view order and resizing, the rollout memory and its history-frame selection, the
 action-chunk → state conversion, normalisation and the out-of-domain fraction, diagnostics.
 A backend only generates (and may define ``reset()``, called at every ``start``, to restart

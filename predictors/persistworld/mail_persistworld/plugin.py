@@ -6,7 +6,7 @@ from mail_sdk.hookspecs import hookimpl
 @hookimpl
 def register_predictors(register):
     register("persistworld", "mail_persistworld.predictor:PersistWorldPredictor",
-             description="action-conditioned world model (eq. 6): PersistWorld / Ctrl-World "
+             description="action-conditioned world model (eq. 7): PersistWorld / Ctrl-World "
                          "on a GPU (backend='ctrl-world'), or backend='stand-in' | 'tiny'")
     register("tiny-world-model", "mail_persistworld.predictor:TinyWorldModelPredictor",
              description="the world-model route on the small CPU world model trained on the "

@@ -1,4 +1,4 @@
-"""The world-model route of MINT (paper §4.2 "World-model prediction", eq. 6 / eq:wm).
+"""The world-model route of MINT (paper §4.2 "World-model prediction", eq. 7 / eq:wm).
 
 At each query q ≥ q_f the route generates the lost views and an auxiliary wrist view::
 
@@ -23,7 +23,7 @@ Diagnostics z_{q,k} (checked by the world-model gate, ``mail_gates.world_model``
 normalised disagreement of :func:`mail_sdk.constants.visual_disagreement`, all at the model's
 resolution:
 
-- ``wrist_consistency`` d^w = D(Î^w_q, I^w_q) (eq. 8): only when a wrist view survives (the
+- ``wrist_consistency`` d^w = D(Î^w_q, I^w_q) (eq. 10): only when a wrist view survives (the
   route is for third-person loss; served for a lost wrist there is nothing to check it against,
   d^w is not reported, and the gate rejects the route);
 - ``visual_change``: mean over the predicted views of D(Î_q, M_{q−1}) — how far the block moved
@@ -285,7 +285,7 @@ class PersistWorldPredictor:
             real = resize(f.pixels, spec.height, spec.width)
             new_views[i] = real   # a surviving view enters the memory as observed
             if slot.role is Role.WRIST:
-                consistency.append(visual_disagreement(predicted[i], real))   # eq. 8
+                consistency.append(visual_disagreement(predicted[i], real))   # eq. 10
         pose = self._pose(observation.proprio, executed)
         moved = float(np.linalg.norm(pose.pos - prev.pose.pos))
         turned = float(np.arccos(np.clip((np.trace(pose.rot.T @ prev.pose.rot) - 1) / 2, -1, 1)))

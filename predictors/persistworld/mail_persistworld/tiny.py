@@ -1,6 +1,6 @@
 """A small trainable action-conditioned world model: the CPU default of the world-model route.
 
-It implements the same contract as PersistWorld (eq. 6, eq:wm; :mod:`mail_persistworld.backend`)
+It implements the same contract as PersistWorld (eq. 7, eq:wm; :mod:`mail_persistworld.backend`)
 at 64×64 per view: from the memory's newest multi-view frame (left, right, wrist) and the one
 before it, conditioned on the robot states of those two frames and the next frame's state
 (integrated from the executed action chunk exactly as the adapter does at serving time), it
@@ -541,8 +541,8 @@ class TinyWorldModelBackend:
 
 def from_demos(path: str | Path, tasks: Sequence[str] | None = None
                ) -> tuple[list[Episode], list[str]]:
-    """Episodes and their tasks from the reference demonstrations (``mail_sdk.demos``)."""
-    from mail_sdk.demos import load_demos
+    """Episodes and their tasks from the reference demonstrations (``mail_reference.demos``)."""
+    from mail_reference.demos import load_demos
 
     demos = load_demos(path, tasks=tasks)
     return ([Episode(images=dict(d.images), proprio=np.asarray(d.proprio),
@@ -557,7 +557,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                  description="train / evaluate the tiny world model")
     sub = ap.add_subparsers(dest="cmd", required=True)
     t = sub.add_parser("train", help="train on demonstrations, report held-out PSNR")
-    t.add_argument("--demos", required=True, help="HDF5 written by `mail demos`")
+    t.add_argument("--demos", required=True, help="HDF5 written by `mail record-demos`")
     t.add_argument("--out", default=str(SHIPPED_CHECKPOINT))
     t.add_argument("--tasks", nargs="*", default=None)
     t.add_argument("--minutes", type=float, default=15.0)

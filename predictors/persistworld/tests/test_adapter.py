@@ -1,9 +1,9 @@
-"""The world-model route adapter (eq. 6, eq:wm) driven by the deterministic stand-in backend.
+"""The world-model route adapter (eq. 7, eq:wm) driven by the deterministic stand-in backend.
 
 The stand-in honours the real backend's call, so these tests exercise the adapter's own
 logic: multi-view stacking, history selection, action-chunk conversion, out-of-domain
 fraction, rollout memory updated with its own predictions, the auxiliary wrist view behind
-d^w (eq. 8). The real PersistWorld pipeline needs a GPU: here only its failure path runs.
+d^w (eq. 10). The real PersistWorld pipeline needs a GPU: here only its failure path runs.
 """
 
 from __future__ import annotations
@@ -236,7 +236,7 @@ def test_wrist_consistency_compares_the_auxiliary_wrist_with_the_real_one():
     pred = q.predict(after_onset(3, other), STILL)
     j = int(pred.diagnostics["frame_index"])
     aux_wrist = spy.outputs[0][j][2]                      # Î^w_q, slot 2
-    d = pred.diagnostics["wrist_consistency"]             # d^w = D(Î^w_q, I^w_q), eq. 8
+    d = pred.diagnostics["wrist_consistency"]             # d^w = D(Î^w_q, I^w_q), eq. 10
     assert d == pytest.approx(visual_disagreement(aux_wrist, resize(other, 48, 64)))
     assert d > 0.05
     assert WRIST.name not in pred.frames                  # the auxiliary view is never served
@@ -378,7 +378,7 @@ def test_registered_and_passes_the_predictor_check(manager):
     assert all(r.ok for r in results), results
 
 
-# -- through the router (eq. 4 / eq. 7, mail_sdk.routing) ------------------------------------
+# -- through the router (eq. 5 / eq. 9, mail_sdk.routing) ------------------------------------
 
 def test_through_the_router_the_route_serves_eight_blocks_then_is_withdrawn(manager):
     from mail_sdk.routing import Route, Router

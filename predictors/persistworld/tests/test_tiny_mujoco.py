@@ -1,7 +1,7 @@
 """The tiny-world-model route end to end on real MuJoCo renders of the embedded suite.
 
 The scripted expert drives a benchmark scene of Stack; the third-person cameras are lost at
-the third query and the shipped tiny world model serves them through the router (eq. 4) under
+the third query and the shipped tiny world model serves them through the router (eq. 5) under
 the world-model gate (Table 5). Slow (rendering, a model); runs in CI.
 """
 

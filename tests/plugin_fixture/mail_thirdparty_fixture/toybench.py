@@ -242,7 +242,6 @@ class ToyServo:
         noise: float = 0.05
         gain: float = 4.0
 
-    privileged = False
 
     def __init__(self, config: "ToyServo.Config | None" = None):
         self.config = config or self.Config()
@@ -279,8 +278,6 @@ class ToyServo:
 
 class ToyExpert(ToyServo):
     """Scripted expert reading the cube position from simulator state (privileged)."""
-
-    privileged = True
 
     def __init__(self, config: "ToyServo.Config | None" = None):
         super().__init__(config)
