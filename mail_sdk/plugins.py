@@ -15,6 +15,7 @@ import difflib
 import importlib
 import importlib.metadata as md
 import os
+import types
 import warnings
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -31,7 +32,7 @@ SINGULAR = {"policies": "policy", "predictors": "predictor", "gates": "gate", "e
             "suites": "suite", "protocols": "protocol", "commands": "command"}
 
 __all__ = [
-    "PluginError", "Registered", "PluginManager", "get_manager", "set_manager",
+    "PluginError", "Registered", "PluginManager", "PluginSet", "get_manager", "set_manager",
     "make_policy", "make_predictor", "make_gate", "make_env", "make_suite",
 ]
 
@@ -82,14 +83,47 @@ class LoadFailure:
     error: str
 
 
+@dataclass(frozen=True)
+class PluginSet:
+    """A picklable description of a manager's plugins, so that worker processes (a local pool,
+    Ray actors) rebuild exactly the plugin set the driver records for the run.
+
+    ``inline`` holds each inline plugin as ``(name, "module:qualname", instantiate)``; one that
+    cannot be imported by name elsewhere (defined inside a function, in ``__main__``) is listed
+    in ``unsendable`` and refused by :meth:`manager`.
+    """
+
+    autoload: bool
+    allowlist: frozenset[str] | None
+    inline: tuple[tuple[str, str, bool], ...] = ()
+    unsendable: tuple[str, ...] = ()
+
+    def manager(self) -> "PluginManager":
+        if self.unsendable:
+            raise PluginError(
+                f"inline plugin(s) {', '.join(map(repr, self.unsendable))} cannot be rebuilt in "
+                "a worker process (defined inside a function or in __main__): define them at "
+                "module level, register them through an entry point, or run in this process "
+                "(--workers 0)")
+        m = PluginManager(autoload=self.autoload, allowlist=self.allowlist)
+        for name, ref, instantiate in self.inline:
+            module, _, attr = ref.partition(":")
+            obj: Any = importlib.import_module(module)
+            for part in filter(None, attr.split(".")):
+                obj = getattr(obj, part)
+            m.register(obj() if instantiate else obj, name=name)
+        return m
+
+
 @dataclass
 class PluginManager:
-    """Owns the pluggy manager and the five registries. Make a fresh one per test."""
+    """Owns the pluggy manager and the registries. Make a fresh one per test."""
 
     autoload: bool = True
     allowlist: frozenset[str] | None = None
     pm: pluggy.PluginManager = field(init=False)
     failures: list[LoadFailure] = field(default_factory=list)
+    _inline: dict[str, tuple[str, bool] | None] = field(default_factory=dict, init=False)
     _registry: dict[str, dict[str, Registered]] | None = field(default=None, init=False)
     _dists: dict[str, tuple[str, str]] = field(default_factory=dict, init=False)
     _loaded: bool = field(default=False, init=False)
@@ -107,9 +141,17 @@ class PluginManager:
 
     # -- loading -----------------------------------------------------------------------
     def register(self, plugin: object, name: str | None = None) -> None:
-        """Register an inline plugin object (a module or class with hookimpls)."""
-        self.pm.register(plugin, name=name)
+        """Register an inline plugin object (a module, a class, or an instance of a class
+        whose constructor takes no argument, with hookimpls)."""
+        name = self.pm.register(plugin, name=name)
+        self._inline[name] = _reference(plugin)
         self._registry = None
+
+    def plugin_set(self) -> PluginSet:
+        """What a worker process needs to rebuild this manager's plugins."""
+        return PluginSet(self.autoload, self.allowlist,
+                         tuple((n, *r) for n, r in self._inline.items() if r is not None),
+                         tuple(n for n, r in self._inline.items() if r is None))
 
     def load_entry_points(self) -> None:
         if self._loaded:
@@ -215,6 +257,16 @@ class PluginManager:
         if problem:
             raise PluginError(f"{where}: built a {type(obj).__name__}, which {problem}")
         return obj
+
+
+def _reference(plugin: object) -> tuple[str, bool] | None:
+    """``("module:qualname", instantiate)`` by which ``plugin`` is found again elsewhere."""
+    if isinstance(plugin, types.ModuleType):
+        return plugin.__name__, False
+    cls, instantiate = (plugin, False) if isinstance(plugin, type) else (type(plugin), True)
+    if "<locals>" in cls.__qualname__ or cls.__module__ == "__main__":
+        return None
+    return f"{cls.__module__}:{cls.__qualname__}", instantiate
 
 
 def protocol_problem(kind: str, obj: Any) -> str | None:
