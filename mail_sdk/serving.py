@@ -27,7 +27,7 @@ from .types import ActionChunk, Frame, Observation, Provenance, _Model
 
 __all__ = [
     "RemotePolicyError", "EpisodeInfo", "ServedPolicy", "ProtocolServer", "serve",
-    "is_loopback", "plain",
+    "is_loopback", "plain", "message_limit",
 ]
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
@@ -75,6 +75,18 @@ def plain(value: Any, depth: int = 0) -> Any:
     if isinstance(value, (list, tuple)):
         return [plain(v, depth + 1) for v in value]
     return str(value)
+
+
+def message_limit(spec: PolicySpec, *, pixel_bytes: int = 1, min_side: int = 0) -> int:
+    """The default largest request a server accepts for a policy declaring ``spec``.
+
+    Twice the declared inputs — every camera at least ``min_side``² pixels (clients may
+    send resized frames) of ``pixel_bytes`` per channel value (8: float64 images), proprio
+    as float64 — plus 1 MiB for keys, prompt and framing. A request declaring more is
+    refused from its frame header, before it is buffered.
+    """
+    pixels = sum(max(c.height * c.width, min_side * min_side) * 3 for c in spec.cameras)
+    return 2 * (pixels * pixel_bytes + 8 * (spec.proprio_dim or 1024)) + (1 << 20)
 
 
 @dataclass

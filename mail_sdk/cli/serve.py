@@ -72,13 +72,22 @@ def run(args) -> int:
     print(f"serving {args.policy} over {args.protocol} on {host}:{port}", flush=True)
 
     stop = threading.Event()
+    ended: list[BaseException | None] = []  # set when the serving loop returns or dies
 
     def _stop(signum, frame):  # noqa: ARG001
         stop.set()
 
+    def _serve() -> None:
+        try:
+            server.serve_forever()
+            ended.append(None)  # a `kill` request (where enabled) ends the loop cleanly
+        except BaseException as e:  # noqa: BLE001 — reported below, exit status 1
+            ended.append(e)
+        stop.set()
+
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    server.start()
+    threading.Thread(target=_serve, daemon=True, name="mail-serve").start()
     try:
         while not stop.wait(0.5):
             pass
@@ -87,5 +96,10 @@ def run(args) -> int:
         close = getattr(policy, "close", None)
         if callable(close):
             close()
-    print("mail serve: stopped", flush=True)
+    if ended and ended[0] is not None:
+        e = ended[0]
+        print(f"mail serve: the serving loop died: {type(e).__name__}: {e}", file=sys.stderr,
+              flush=True)
+        return 1
+    print("mail serve: stopped" + (" (kill request)" if ended else ""), flush=True)
     return 0

@@ -7,6 +7,11 @@ the reply is the endpoint's result, or ``{"error": message}``. Endpoints: ``ping
 ``action.*`` map; N1.6: ``data = {"observation", "options"}``, reply ``[action, info]``),
 ``reset`` (N1.6, ``data = {"options"}``).
 
+Which GR00T is behind the port is read from its ``get_modality_config`` reply unless set:
+a JSON-string config is N1.5 (flat observation, no ``reset``); a map tagged
+``__ModalityConfig_class__`` is N1.6 with ``np.save`` arrays, one tagged
+``__ModalityConfig__`` N1.6 with msgpack-numpy arrays (see :mod:`mail_groot.codec`).
+
 Upstream's client blocks forever when a server dies (REQ ``recv`` without timeout); here
 every reply is awaited ``timeout_s`` at most, after which the REQ socket — stuck in its
 send/recv state machine — is closed and re-opened and the request re-sent ``retries``
@@ -52,9 +57,14 @@ class GrootPolicy:
         host: str = "127.0.0.1"
         port: int = Field(5555, ge=1, le=65535)
         api_token: str | None = None
-        api: Literal["n1.5", "n1.6"] = Field("n1.6", description="get_action/reset dialect")
-        observation_format: Literal["flat", "nested"] = Field(
-            "flat", description="flat video.*/state.* keys, or N1.6's nested form")
+        api: Literal["auto", "n1.5", "n1.6"] = Field(
+            "auto", description="get_action/reset dialect; auto: from get_modality_config")
+        wire: Literal["auto", "npy", "msgpack-numpy"] = Field(
+            "auto", description="N1.6 array encoding; auto: from get_modality_config")
+        observation_format: Literal["auto", "flat", "nested"] = Field(
+            "auto", description="flat video.*/state.* keys (N1.5, N1.6 --use-sim-policy-"
+            "wrapper) or N1.6's nested form (its default server); auto: nested for an N1.6 "
+            "server that is not `mail serve`, else flat")
         preset: Literal["auto", "robocasa365", "custom"] = Field(
             "auto", description="auto: from a `mail serve` server; robocasa365; custom")
         cameras: tuple[CameraSpec, ...] | None = None
@@ -68,6 +78,9 @@ class GrootPolicy:
         serializer: Literal["msgpack", "torch"] = "msgpack"
         allow_pickle: bool = Field(False, description="required by serializer 'torch' (unsafe)")
         mail_extensions: Literal["auto", "on", "off"] = "auto"
+        weights: str | None = Field(
+            None, description="identity of the served checkpoint (PolicySpec.weights); "
+            "a `mail serve` server's own declaration is used when unset")
         timeout_s: float = Field(30.0, gt=0, description="per reply")
         connect_timeout_s: float = Field(10.0, gt=0, description="for the first ping")
         retries: int = Field(1, ge=0, le=10)
@@ -79,7 +92,10 @@ class GrootPolicy:
         if c.api == "n1.5" and c.observation_format == "nested":
             raise ValueError("GR00T N1.5 servers take the flat observation only; use "
                              "observation_format: flat or api: n1.6")
+        if c.api == "n1.5" and c.wire == "msgpack-numpy":
+            raise ValueError("GR00T N1.5 servers read np.save arrays only; use wire: npy")
         self._serializer = make_serializer(c.serializer, allow_pickle=c.allow_pickle)
+        self.api, self.revision = c.api, None
         self.address = f"tcp://{c.host}:{c.port}"
         self._zmq = zmq
         self._ctx = zmq.Context()
@@ -96,6 +112,14 @@ class GrootPolicy:
         self._send_flags = (self._ext if c.send_availability is None
                             else c.send_availability)
         self.modality: dict[str, ModalityConfig] | None = None
+        if c.check_modality or "auto" in (c.api, c.wire):
+            self._read_modality()
+        if self.revision is None:  # both given, nothing read
+            self.revision = "n1.5" if c.api == "n1.5" else f"n1.6-{c.wire}"
+            if c.serializer == "msgpack":
+                self._serializer = make_serializer("msgpack", revision=self.revision)
+        self.nested = (c.observation_format == "nested" or c.observation_format == "auto"
+                       and self.api == "n1.6" and self.info is None)
         if c.check_modality:
             self._check_modality()
         horizon = c.replan_steps or self.layout.horizon
@@ -106,7 +130,16 @@ class GrootPolicy:
         self.spec = PolicySpec(cameras=cameras, action_dim=self.layout.action_dim,
                                horizon=horizon,
                                proprio_dim=max(stops) if None not in stops else None,
-                               supports_masks=supports_masks)
+                               supports_masks=supports_masks, weights=self._weights())
+
+    def _weights(self) -> str | None:
+        served = (PolicySpec.model_validate(self.info["spec"]).weights
+                  if self.info is not None else None)
+        mine = self.config.weights
+        if mine is not None and served is not None and mine != served:
+            raise ValueError(f"GR00T server {self.address} serves weights {served!r}, but the "
+                             f"config says weights: {mine!r}")
+        return mine or served
 
     # -- configuration -------------------------------------------------------------------
     def _resolve(self) -> tuple[GrootLayout, tuple[CameraSpec, ...], bool, str]:
@@ -135,13 +168,32 @@ class GrootPolicy:
             raise ValueError(f"GR00T layout.video has no video key for cameras {missing}")
         return layout, cameras, bool(masks), dtype
 
-    def _check_modality(self) -> None:
+    def _read_modality(self) -> None:
+        """Fetch ``get_modality_config``; settle ``api`` and the wire revision from it."""
         reply = self._call("get_modality_config", None, requires_input=False)
         if not isinstance(reply, dict):
             raise RemotePolicyError(f"GR00T server {self.address}: get_modality_config returned "
                                     f"{type(reply).__name__}, not a map")
-        self.modality = reply
-        lay = self.layout
+        self.modality, seen, c = reply, self._serializer.seen, self.config
+        if self.api == "auto":
+            self.api = "n1.5" if "modality-json" in seen else "n1.6"
+        if self.api == "n1.5" and c.observation_format == "nested":
+            raise ValueError(f"GR00T server {self.address} is N1.5 (JSON modality configs), "
+                             "which takes the flat observation only; use observation_format: "
+                             "flat")
+        wire = c.wire if c.wire != "auto" else (
+            "msgpack-numpy" if {"modality-mnp-tag", "msgpack-numpy"} & seen
+            and "modality-map" not in seen else "npy")
+        self.revision = "n1.5" if self.api == "n1.5" else f"n1.6-{wire}"
+        lang = reply.get("language")
+        if ("layout" not in c.model_fields_set and isinstance(lang, ModalityConfig)
+                and len(lang.modality_keys) == 1):  # the server names its language key
+            self.layout = self.layout.model_copy(update={"language": lang.modality_keys[0]})
+        if c.serializer == "msgpack":
+            self._serializer = make_serializer("msgpack", revision=self.revision)
+
+    def _check_modality(self) -> None:
+        reply, lay = self.modality, self.layout
         want = {"video": set(lay.video.values()), "state": {s.key for s in lay.state},
                 "action": {p.key for p in lay.action}, "language": {lay.language}}
         for modality, keys in want.items():
@@ -149,9 +201,11 @@ class GrootPolicy:
             if not isinstance(cfg, ModalityConfig):
                 raise ValueError(f"GR00T server {self.address}: modality config has no "
                                  f"{modality!r} entry (has {sorted(reply)})")
-            if modality == "language" and self.config.observation_format == "flat":
+            if modality == "language" and not self.nested:
                 continue  # flat requests name the language key in full, configs may not
-            absent = sorted(keys - set(cfg.modality_keys))
+            # N1.5 configs prefix the keys (video.X, state.X, action.X), N1.6 do not.
+            served = {k.removeprefix(f"{modality}.") for k in cfg.modality_keys}
+            absent = sorted(keys - served)
             if absent:
                 raise ValueError(f"GR00T server {self.address}: {modality} keys {absent} of "
                                  f"the layout are not served (server has "
@@ -265,7 +319,7 @@ class GrootPolicy:
         self._episode += 1
         self._seed = int(seed)
         self._instruction = instruction
-        if self.config.api == "n1.6" or self._ext:
+        if self.api == "n1.6" or self._ext:
             options = ({"mail": {**self._episode_info(), "instruction": instruction}}
                        if self._ext else None)
             self._call("reset", {"options": options}, where=f"seed {seed}")
@@ -273,7 +327,7 @@ class GrootPolicy:
     def observation(self, observation: Observation) -> dict:
         """The GR00T observation for ``observation`` (flat or nested, batch and time 1)."""
         observation.check(self.spec.cameras)
-        lay, nested = self.layout, self.config.observation_format == "nested"
+        lay, nested = self.layout, self.nested
         video, flags = {}, {}
         for cam in self.spec.cameras:
             frame = observation.frames[cam.name]
@@ -306,7 +360,7 @@ class GrootPolicy:
         """Query ``get_action``; returns the first ``spec.horizon`` actions in env order."""
         obs = self.observation(observation)
         ext = self._episode_info(observation) if self._ext else None
-        if self.config.api == "n1.6":
+        if self.api == "n1.6":
             data = {"observation": obs, "options": {"mail": ext} if ext else None}
         else:
             data = {**obs, EPISODE_KEY: ext} if ext else obs
@@ -315,7 +369,7 @@ class GrootPolicy:
         rtt_ms = (time.perf_counter() - t0) * 1e3
         where = f"GR00T server {self.address}, reply to query {observation.query}"
         info: Any = {}
-        if self.config.api == "n1.6":
+        if self.api == "n1.6":
             if not isinstance(reply, (list, tuple)) or len(reply) != 2:
                 size = f" of length {len(reply)}" if isinstance(reply, (list, tuple)) else ""
                 raise RemotePolicyError(f"{where}: N1.6 get_action returns [action, info], got "

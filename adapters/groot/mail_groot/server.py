@@ -5,7 +5,19 @@ Endpoints as in Isaac-GR00T's ``PolicyServer``: ``ping``, ``kill``, ``get_action
 client configures itself). ``get_action`` accepts both dialects: N1.6's
 ``{"observation", "options"}`` (reply ``[action, info]``) and N1.5's bare observation
 (reply the action map); observations flat (``video.*``) or nested (``{"video": …}``).
-Any failure is answered ``{"error": "<Type>: <message>"}`` and the server keeps serving.
+
+Answered as the upstream servers answer: arrays in the client's own wire revision
+(``np.save`` or msgpack-numpy, read from its request); an unbatched request ((T, …)
+arrays, N1.5's ``get_action`` convention) gets unbatched actions ((H, d)), a batched one
+(B = 1) batched ones; the language as ``str``, ``[str]``, ``[[str]]`` or a 0-d string
+array; modality configs as maps tagged for both N1.6 revisions, or (``api: n1.5``) as
+N1.5's JSON strings with prefixed keys.
+
+Hostile input: any failure — a malformed or multi-frame request included — is answered
+``{"error": "<Type>: <message>"}`` and the server keeps serving; a message larger than
+``max_message_bytes`` (by default a few times the policy's declared inputs) is refused
+by ZMQ from its frame header, before it is buffered; ``kill`` is honoured only when
+``allow_kill`` is set or an ``api_token`` guards the server.
 """
 
 from __future__ import annotations
@@ -17,7 +29,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from mail_sdk.serving import EpisodeInfo, ServedPolicy, plain
+from mail_sdk.serving import EpisodeInfo, ServedPolicy, message_limit, plain
 
 from .codec import ModalityConfig, make_serializer
 from .layout import AVAILABILITY, EPISODE_KEY, ROBOCASA365, GrootLayout, mail_layout
@@ -41,6 +53,13 @@ class GrootServer:
         action_dtype: Literal["float32", "float64"] | None = Field(
             None, description="None: float64 for layout mail (bit-exact), else float32 as "
             "GR00T clients check")
+        api: Literal["n1.6", "n1.5"] = Field(
+            "n1.6", description="the upstream server stood in for: how get_modality_config "
+            "is written (n1.5: JSON strings, prefixed keys, as N1.5 clients read them)")
+        allow_kill: bool = Field(False, description="honour `kill` without an api_token")
+        max_message_bytes: int | None = Field(
+            None, ge=1024, description="largest request accepted; None: derived from the "
+            "policy's declared inputs")
         serializer: Literal["msgpack", "torch"] = "msgpack"
         allow_pickle: bool = False
 
@@ -57,11 +76,16 @@ class GrootServer:
             self.layout = c.layout
         self._check_layout()
         self._dtype = np.dtype(c.action_dtype or ("float64" if c.layout == "mail" else "float32"))
-        self._serializer = make_serializer(c.serializer, allow_pickle=c.allow_pickle)
+        revision = "n1.5" if c.api == "n1.5" else "n1.6-npy"
+        self._serializer = make_serializer(c.serializer, allow_pickle=c.allow_pickle,
+                                           revision=revision, both_tags=True)
+        self._mnp = make_serializer("msgpack", revision="n1.6-msgpack-numpy", both_tags=True)
+        self.max_message_bytes = c.max_message_bytes or message_limit(served.spec)
         self._zmq = zmq
         self._ctx = zmq.Context()
         self._sock = self._ctx.socket(zmq.REP)
         self._sock.setsockopt(zmq.LINGER, 0)
+        self._sock.setsockopt(zmq.MAXMSGSIZE, self.max_message_bytes)
         if c.port == 0:
             port = self._sock.bind_to_random_port(f"tcp://{c.host}")
         else:
@@ -69,6 +93,9 @@ class GrootServer:
             port = c.port
         self.address = (c.host, port)
         self._running = threading.Event()
+        self._idle = threading.Event()  # no serve_forever loop is using the socket
+        self._idle.set()
+        self._closed = False
         self._thread: threading.Thread | None = None
         self._calls = 0  # get_action calls without episode info (upstream clients)
         self._upstream_episode = 0
@@ -94,13 +121,28 @@ class GrootServer:
 
     # -- lifecycle -----------------------------------------------------------------------
     def serve_forever(self) -> None:
+        """Serve until :meth:`close` or an honoured ``kill``; an error escaping the loop
+        (never a client's doing) propagates, so ``mail serve`` exits non-zero."""
         zmq = self._zmq
         self._running.set()
-        while self._running.is_set():
+        self._idle.clear()
+        try:
+            self._loop(zmq)
+        finally:
+            self._idle.set()
+
+    def _loop(self, zmq: Any) -> None:
+        while self._running.is_set() and not self._closed:
             if not self._sock.poll(100, zmq.POLLIN):  # wake up to notice close()
                 continue
-            message = self._sock.recv()
-            self._sock.send(self._handle(message))
+            # All frames, always: REP cannot reply while parts of a request are unread.
+            frames = self._sock.recv_multipart()
+            reply = self._handle(frames[0]) if len(frames) == 1 else self._error(
+                ValueError(f"a GR00T request is one frame, got {len(frames)}"))
+            try:
+                self._sock.send(reply)
+            except zmq.ZMQError as e:  # the peer is gone; the next request is unaffected
+                log.warning("GR00T reply not sent: %s", e)
 
     def start(self) -> "GrootServer":
         self._running.set()
@@ -110,7 +152,10 @@ class GrootServer:
         return self
 
     def close(self) -> None:
+        """Stop the loop (from any thread), wait for it, release the port."""
+        self._closed = True
         self._running.clear()
+        self._idle.wait(timeout=5)  # a ZMQ socket must not be closed under its own loop
         if self._thread is not None:
             self._thread.join(timeout=5)
         self._sock.close(linger=0)
@@ -123,9 +168,13 @@ class GrootServer:
         self.close()
 
     # -- protocol ------------------------------------------------------------------------
+    def _error(self, e: Exception) -> bytes:
+        return self._serializer.to_bytes({"error": f"{type(e).__name__}: {e}"})
+
     def _handle(self, message: bytes) -> bytes:
         try:
             request = self._serializer.from_bytes(message)
+            out = self._mnp if "msgpack-numpy" in self._serializer.seen else self._serializer
             if not isinstance(request, dict):
                 raise ValueError(f"a GR00T request is a map, got {type(request).__name__}")
             token = self.config.api_token
@@ -135,31 +184,36 @@ class GrootServer:
             if endpoint not in self._endpoints:
                 raise ValueError(f"Unknown endpoint: {endpoint}")
             result = self._endpoints[endpoint](request.get("data") or {})
-            return self._serializer.to_bytes(result)
+            return out.to_bytes(result)
         except Exception as e:  # noqa: BLE001 — every failure goes back to the client
-            log.exception("GR00T request failed")
-            return self._serializer.to_bytes({"error": f"{type(e).__name__}: {e}"})
+            log.warning("GR00T request failed: %s: %s", type(e).__name__, e)
+            return self._error(e)
 
     def _ping(self, data: Any) -> dict:
         return {"status": "ok", "message": "Server is running"}
 
     def _kill(self, data: Any) -> dict:
-        self._running.clear()
+        if not (self.config.allow_kill or self.config.api_token):
+            raise PermissionError("kill is disabled on this server: start it with an api_token "
+                                  "or --option allow_kill=true")
+        self._running.clear()  # the loop sends this reply, then returns
         return {"status": "ok", "message": "Server is stopping"}
 
     def _mail_info(self, data: Any) -> dict:
         return plain({**self.served.describe(), "layout": self.layout.model_dump(mode="json")})
 
     def _modality_config(self, data: Any) -> dict[str, ModalityConfig]:
-        lay = self.layout
-        return {"video": ModalityConfig(delta_indices=[0],
-                                        modality_keys=[lay.video[c.name]
-                                                       for c in self.served.spec.cameras]),
-                "state": ModalityConfig(delta_indices=[0],
-                                        modality_keys=[s.key for s in lay.state]),
-                "action": ModalityConfig(delta_indices=list(range(lay.horizon)),
-                                         modality_keys=[p.key for p in lay.action]),
-                "language": ModalityConfig(delta_indices=[0], modality_keys=[lay.language])}
+        lay, n15 = self.layout, self.config.api == "n1.5"
+        keys = {"video": [lay.video[c.name] for c in self.served.spec.cameras],
+                "state": [s.key for s in lay.state], "action": [p.key for p in lay.action]}
+        # N1.5 lists video.X / state.X / action.X; N1.6's dataclass carries three more fields.
+        extra = {} if n15 else {"sin_cos_embedding_keys": None,
+                                "mean_std_embedding_keys": None, "action_configs": None}
+        out = {m: ModalityConfig(delta_indices=list(range(lay.horizon)) if m == "action" else [0],
+                                 modality_keys=[f"{m}.{k}" if n15 else k for k in ks], **extra)
+               for m, ks in keys.items()}
+        out["language"] = ModalityConfig(delta_indices=[0], modality_keys=[lay.language], **extra)
+        return out
 
     def _reset(self, data: Any) -> dict:
         options = data.get("options") if isinstance(data, dict) else None
@@ -184,7 +238,7 @@ class GrootServer:
         if not isinstance(obs, dict):
             raise ValueError(f"observation must be a map, got {type(obs).__name__}")
         nested = isinstance(obs.get("video"), dict)
-        images, instruction, proprio = self._decode(obs, nested)
+        images, instruction, proprio, batched = self._decode(obs, nested)
         if ext is not None:
             episode = _episode(ext)
         else:  # an upstream client: an episode per reset call and instruction, seed 0
@@ -199,7 +253,8 @@ class GrootServer:
         chunk, infer_ms = self.served.act(episode, instruction, images, proprio)
         action, offset = {}, 0
         for part in self.layout.action:
-            arr = chunk.actions[:, offset:offset + part.dim].astype(self._dtype)[None]
+            arr = chunk.actions[:, offset:offset + part.dim].astype(self._dtype)
+            arr = arr[None] if batched else arr
             action[part.key if nested else f"action.{part.key}"] = arr
             offset += part.dim
         if not n16:
@@ -208,7 +263,8 @@ class GrootServer:
         info["server_timing"] = {"infer_ms": infer_ms}
         return [action, info]
 
-    def _decode(self, obs: dict, nested: bool) -> tuple[dict, str, np.ndarray]:
+    def _decode(self, obs: dict, nested: bool) -> tuple[dict, str, np.ndarray, bool]:
+        """Images, instruction, proprio, and whether the request was batched ((B, T, …))."""
         lay = self.layout
 
         def get(modality: str, key: str, required: bool = True) -> Any:
@@ -230,9 +286,11 @@ class GrootServer:
             flag = get(AVAILABILITY, key, required=False)
             available = True if flag is None else bool(np.asarray(flag).reshape(-1)[-1])
             images[cam.name] = px if available else None
-        parts, size = [], 0
+        parts, size, batched = [], 0, True
         for s in lay.state:
-            v = _current(get("state", s.key), f"state.{s.key}", 1)
+            raw = get("state", s.key)
+            batched &= np.ndim(raw) >= 3  # GR00T's own test: any state (T, d) is unbatched
+            v = _current(raw, f"state.{s.key}", 1)
             stop = s.start + v.shape[0] if s.stop is None else s.stop
             if v.shape[0] != stop - s.start:
                 raise ValueError(f"state.{s.key} has {v.shape[0]} entries, layout says "
@@ -242,15 +300,23 @@ class GrootServer:
         proprio = np.zeros(size, dtype=np.float64)
         for start, v in parts:
             proprio[start:start + v.shape[0]] = v
-        lang = get("language", lay.language)
-        while isinstance(lang, (list, tuple)) and lang:
-            lang = lang[0]  # [instruction] (N1.5 flat) or [[instruction]] (N1.6 nested)
-        if isinstance(lang, bytes):
-            lang = lang.decode()
-        if not isinstance(lang, str):
-            raise ValueError(f"language {lay.language!r} must hold a string, got "
-                             f"{type(lang).__name__}")
-        return images, lang, proprio
+        return images, _instruction(get("language", lay.language), lay.language), proprio, \
+            batched
+
+
+def _instruction(lang: Any, key: str) -> str:
+    """``str``, ``[str]`` (N1.5), ``[[str]]`` (N1.6) or a string array (0-d: GR00T's
+    RoboCasa client) → the instruction."""
+    if isinstance(lang, np.ndarray) and lang.dtype.kind in "US" and lang.size:
+        lang = lang.reshape(-1)[0].item()
+    while isinstance(lang, (list, tuple)) and lang:
+        lang = lang[0]
+    if isinstance(lang, bytes):
+        lang = lang.decode()
+    if not isinstance(lang, str):
+        what = f"{lang.dtype} array" if isinstance(lang, np.ndarray) else type(lang).__name__
+        raise ValueError(f"language {key!r} must hold a string, got {what}")
+    return lang
 
 
 def _episode(ext: Any) -> EpisodeInfo:

@@ -234,7 +234,8 @@ def test_robocasa365_request_format_and_action_assembly(api, fmt):
 def test_availability_flags_for_a_mint_patched_server():
     srv = UpstreamStyleServer(lambda d: [robocasa_action(), {}])
     try:
-        g = client(srv.port, preset="robocasa365", send_availability=True)
+        g = client(srv.port, preset="robocasa365", send_availability=True,
+                       observation_format="flat")
         g.reset(0, "x")
         g.act(robocasa_observation(wrist_missing=True))
         o = srv.of("get_action")[-1]["data"]["observation"]

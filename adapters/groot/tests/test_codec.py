@@ -61,7 +61,7 @@ def test_modality_config_in_both_upstream_forms():
         assert isinstance(cfg, ModalityConfig)
         assert cfg.delta_indices == [0] and cfg.modality_keys == ["robot0_eye_in_hand"]
     # and what we send decodes upstream-style (json.loads of the N1.5 string)
-    ours = msgpack.unpackb(MsgpackSerializer("string").to_bytes({"v": ModalityConfig(**body)}))
+    ours = msgpack.unpackb(MsgpackSerializer("n1.5").to_bytes({"v": ModalityConfig(**body)}))
     assert json.loads(ours["v"]["as_json"]) == body
     ours16 = msgpack.unpackb(MsgpackSerializer().to_bytes({"v": ModalityConfig(**body)}))
     assert ours16["v"] == {"__ModalityConfig_class__": True, "as_json": body}
@@ -85,6 +85,20 @@ def test_object_array_in_npy_is_refused_not_unpickled(tmp_path):
     raw = msgpack.packb({"action.x": {"__ndarray_class__": True, "as_npy": buf.getvalue()}})
     with pytest.raises(CodecError, match="not a plain .npy array.*allow_pickle"):
         MsgpackSerializer().from_bytes(raw)
+    assert not marker.exists()
+
+
+def test_object_array_in_msgpack_numpy_is_refused_not_unpickled(tmp_path):
+    import pickle
+    marker = tmp_path / "pwned"
+    # msgpack-numpy writes object arrays as kind b"O" + pickle bytes (and reads them back so)
+    evil = {b"nd": True, b"type": "|O", b"kind": b"O", b"shape": [1],
+            b"data": pickle.dumps(np.array([_Exploit(str(marker))], dtype=object))}
+    with pytest.raises(CodecError, match="kind b'O'.*refused"):
+        MsgpackSerializer("n1.6-msgpack-numpy").from_bytes(msgpack.packb({"action.x": evil}))
+    disguised = {**evil, b"kind": b"", b"type": "|O"}
+    with pytest.raises(CodecError, match="not object"):
+        MsgpackSerializer().from_bytes(msgpack.packb({"action.x": disguised}))
     assert not marker.exists()
 
 
@@ -122,6 +136,9 @@ def test_torch_serializer_requires_explicit_opt_in(tmp_path):
      "not a plain .npy array"),
     (msgpack.packb({"__ModalityConfig_class__": True, "as_json": "{not json"}),
      "malformed ModalityConfig"),
+    (msgpack.packb({b"nd": True, b"type": "<f4", b"kind": b"", b"shape": [4], b"data": b"x"}),
+     "needs 16 bytes, got 1"),
+    (msgpack.packb({b"nd": True, b"type": "<f4", b"kind": b""}), "malformed msgpack-numpy"),
 ])
 def test_malformed_messages(raw, match):
     with pytest.raises(CodecError, match=match):
