@@ -83,7 +83,10 @@ class GrootServer:
         self.max_message_bytes = c.max_message_bytes or message_limit(served.spec)
         self._zmq = zmq
         self._ctx = zmq.Context()
-        self._sock = self._ctx.socket(zmq.REP)
+        # ROUTER, not REP: each reply goes to the identity its request came from, so no
+        # request (multi-frame, half-sent, from a vanished or non-ZMQ peer) can leave the
+        # socket unable to answer the next client. REQ clients see a REP server.
+        self._sock = self._ctx.socket(zmq.ROUTER)
         self._sock.setsockopt(zmq.LINGER, 0)
         self._sock.setsockopt(zmq.MAXMSGSIZE, self.max_message_bytes)
         if c.port == 0:
@@ -135,12 +138,16 @@ class GrootServer:
         while self._running.is_set() and not self._closed:
             if not self._sock.poll(100, zmq.POLLIN):  # wake up to notice close()
                 continue
-            # All frames, always: REP cannot reply while parts of a request are unread.
-            frames = self._sock.recv_multipart()
+            peer, *envelope = self._sock.recv_multipart()
+            if b"" not in envelope:  # not a REQ envelope: nowhere to send a reply
+                log.warning("GR00T request without a REQ envelope dropped")
+                continue
+            cut = envelope.index(b"") + 1
+            frames = envelope[cut:]
             reply = self._handle(frames[0]) if len(frames) == 1 else self._error(
                 ValueError(f"a GR00T request is one frame, got {len(frames)}"))
             try:
-                self._sock.send(reply)
+                self._sock.send_multipart([peer, *envelope[:cut], reply])
             except zmq.ZMQError as e:  # the peer is gone; the next request is unaffected
                 log.warning("GR00T reply not sent: %s", e)
 

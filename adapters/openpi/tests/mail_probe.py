@@ -230,3 +230,24 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def stream_until_refused(sock, header: bytes, total_mb: int = 32) -> tuple[int, bool]:
+    """Send ``header`` (a frame declaring a huge payload), then up to ``total_mb`` MiB of
+    payload; return (bytes sent, whether the server closed the connection on us).
+
+    A server that refuses from the header closes at once (a few MiB of socket buffers get
+    through); one that buffers the frame goes on reading (or stalls), never closes.
+    """
+    chunk, sent = b"\0" * (1 << 16), 0
+    sock.settimeout(3)
+    try:
+        sock.sendall(header)
+        while sent < total_mb << 20:
+            sock.sendall(chunk)
+            sent += len(chunk)
+    except TimeoutError:
+        return sent, False
+    except OSError:  # reset / broken pipe: refused
+        return sent, True
+    return sent, False
