@@ -27,7 +27,8 @@ from mail_sdk import ActionChunk, CameraSpec, Observation, PolicySpec
 from mail_sdk.serving import RemotePolicyError
 
 from . import codec
-from .keys import EPISODE_KEY, METADATA_KEY, ROBOCASA365, OpenPIKeys, resize_with_pad
+from .keys import (EPISODE_KEY, METADATA_KEY, PRESETS, OpenPIKeys, key_name, put,
+                   resize_with_pad)
 
 __all__ = ["OpenPIPolicy"]
 
@@ -47,6 +48,7 @@ class _Plan:
     image_size: int | None
     supports_masks: bool
     extensions: bool
+    weights: str | None
 
 
 class OpenPIPolicy:
@@ -70,9 +72,10 @@ class OpenPIPolicy:
         host: str = "127.0.0.1"
         port: int = Field(8000, ge=1, le=65535)
         api_key: str | None = None
-        preset: Literal["auto", "robocasa365", "custom"] = Field(
+        preset: Literal["auto", "custom", "libero", "droid", "aloha", "robocasa365"] = Field(
             "auto", description="auto: take spec and keys from a `mail serve` server's "
-            "metadata; robocasa365: a RoboCasa365 pi0/pi0.5 server; custom: give all fields")
+            "metadata; libero / droid / aloha / robocasa365: openpi's servers for those "
+            "robots (mail_openpi.keys.PRESETS); custom: give all fields")
         cameras: tuple[CameraSpec, ...] | None = Field(
             None, description="cameras (name, role, size of the frames the env renders)")
         keys: OpenPIKeys | None = None
@@ -95,6 +98,9 @@ class OpenPIPolicy:
         timeout_s: float = Field(60.0, gt=0, description="per reply; first pi0 query compiles")
         connect_timeout_s: float = Field(10.0, gt=0)
         retries: int = Field(1, ge=0, le=10, description="re-sends after a lost reply")
+        weights: str | None = Field(
+            None, description="identity of the served checkpoint (PolicySpec.weights); "
+            "a `mail serve` server's own declaration is used when unset")
 
     def __init__(self, config: "OpenPIPolicy.Config | None" = None, **kwargs: Any) -> None:
         self.config = config if config is not None else self.Config(**kwargs)
@@ -111,7 +117,7 @@ class OpenPIPolicy:
         self.spec = PolicySpec(
             cameras=p.cameras, action_dim=p.action_dim, horizon=p.horizon,
             proprio_dim=p.state_dim if p.state_indices is None else None,
-            supports_masks=p.supports_masks)
+            supports_masks=p.supports_masks, weights=p.weights)
 
     # -- configuration -------------------------------------------------------------------
     def _resolve(self, metadata: dict) -> _Plan:
@@ -128,9 +134,10 @@ class OpenPIPolicy:
             base = {"cameras": spec.cameras, "keys": OpenPIKeys.model_validate(mail["keys"]),
                     "state_dim": spec.proprio_dim, "action_dim": spec.action_dim,
                     "action_indices": None, "action_horizon": spec.horizon,
-                    "image_size": None, "supports_masks": spec.supports_masks}
-        elif c.preset == "robocasa365":
-            base = {**ROBOCASA365, "supports_masks": False}
+                    "image_size": None, "supports_masks": spec.supports_masks,
+                    "weights": spec.weights}
+        elif c.preset in PRESETS:
+            base = {**PRESETS[c.preset], "supports_masks": False}
         else:
             missing = [f for f in ("cameras", "keys", "action_dim", "action_horizon")
                        if getattr(c, f) is None]
@@ -148,7 +155,13 @@ class OpenPIPolicy:
         if val["action_indices"] is not None and len(val["action_indices"]) != val["action_dim"]:
             raise ValueError(f"action_indices has {len(val['action_indices'])} entries but "
                              f"action_dim is {val['action_dim']}")
-        horizon = c.replan_steps or val["action_horizon"]
+        horizon = c.replan_steps or base.get("replan_steps") or val["action_horizon"]
+        if horizon is None:
+            raise ValueError(f"openpi preset {c.preset!r}: set replan_steps or action_horizon")
+        weights = base.get("weights")
+        if c.weights is not None and weights is not None and c.weights != weights:
+            raise ValueError(f"openpi server {self.uri} serves weights {weights!r}, but the "
+                             f"config says weights: {c.weights!r}")
         if val["action_horizon"] is not None and horizon > val["action_horizon"]:
             raise ValueError(f"replan_steps={horizon} exceeds the server's action_horizon="
                              f"{val['action_horizon']}")
@@ -158,7 +171,7 @@ class OpenPIPolicy:
                      action_indices=val["action_indices"], action_dim=val["action_dim"],
                      action_horizon=val["action_horizon"], horizon=horizon,
                      image_size=val["image_size"], supports_masks=bool(val["supports_masks"]),
-                     extensions=ext)
+                     extensions=ext, weights=c.weights or weights)
 
     # -- connection ----------------------------------------------------------------------
     def _connect(self, first: bool = False) -> None:
@@ -213,11 +226,13 @@ class OpenPIPolicy:
         self.metadata = metadata
         self._ws = ws
 
-    def _drop(self) -> None:
+    def _drop(self, abort: bool = False) -> None:
+        """Close the connection; ``abort``: at once, without the closing handshake (after a
+        timeout, so the error comes when the timeout says, not a close timeout later)."""
         ws, self._ws = self._ws, None
         if ws is not None:
             try:
-                ws.close()
+                ws.close_socket() if abort else ws.close()
             except Exception:  # noqa: BLE001 — already broken; nothing more to learn
                 pass
 
@@ -257,7 +272,7 @@ class OpenPIPolicy:
                                         f"{e}") from None
             except TimeoutError:
                 # A late reply would answer the wrong request: drop the connection.
-                self._drop()
+                self._drop(abort=True)
                 cause = f"no reply within {self.config.timeout_s:g}s"
                 continue
             except (ConnectionClosed, OSError) as e:
@@ -293,8 +308,10 @@ class OpenPIPolicy:
             px = frame.pixels if frame.available else np.zeros(cam.shape, np.uint8)
             if p.image_size is not None:
                 px = resize_with_pad(np.asarray(px), p.image_size, p.image_size)
-            req[p.keys.images[cam.name]] = np.asarray(px)
-            flags[p.keys.images[cam.name]] = np.bool_(frame.available)
+            px = np.asarray(px)
+            put(req, p.keys.images[cam.name],
+                np.ascontiguousarray(px.transpose(2, 0, 1)) if p.keys.channel_first else px)
+            flags[key_name(p.keys.images[cam.name])] = np.bool_(frame.available)
         state = observation.proprio
         if p.state_indices is not None:
             if max(p.state_indices) >= state.shape[0]:
@@ -304,7 +321,11 @@ class OpenPIPolicy:
         if p.state_dim is not None and state.shape[0] != p.state_dim:
             raise ValueError(f"openpi state must have {p.state_dim} entries, got "
                              f"{state.shape[0]}; set state_indices to pick them from proprio")
-        req[p.keys.state] = np.array(state)
+        for part in p.keys.state_parts(state.shape[0]):
+            if part.stop > state.shape[0]:
+                raise ValueError(f"openpi state key {key_name(part.key)!r} takes entries "
+                                 f"[{part.start}:{part.stop}] of a {state.shape[0]}-entry state")
+            put(req, part.key, np.array(state[part.start:part.stop]))
         req[p.keys.prompt] = observation.instruction
         if self.config.send_availability and p.keys.availability:
             req[p.keys.availability] = flags

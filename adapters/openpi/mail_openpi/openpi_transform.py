@@ -22,6 +22,12 @@ those cameras' tokens from attention, which is how the policy learned to act wit
         inputs=[MaskMissingCameras(RoboCasaInputs(model_type), ROBOCASA365_IMAGE_NAMES)],
         outputs=[RoboCasaOutputs()])
 
+pi0-FAST: openpi's Inputs transforms leave padding images *unmasked* for FAST models
+(``image_mask`` True on a zero image: "We don't mask out padding images for FAST models"),
+and a FAST checkpoint is trained that way; ``MaskMissingCameras(..., model_type="pi0_fast")``
+follows it: a missing camera becomes a zero image with its mask left as the Inputs
+transform set it.
+
 If the server applies a ``RepackTransform`` first, keep the flags in its structure
 (the flattened form ``"observation/availability/<image key>"`` is read as well).
 """
@@ -29,12 +35,13 @@ If the server applies a ``RepackTransform`` first, keep the flags in its structu
 from __future__ import annotations
 
 import dataclasses
+import enum
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
 __all__ = ["AVAILABILITY_KEY", "ROBOCASA365_IMAGE_NAMES", "read_availability",
-           "apply_image_masks", "MaskMissingCameras"]
+           "apply_image_masks", "MaskMissingCameras", "MODEL_TYPES"]
 
 AVAILABILITY_KEY = "observation/availability"
 """Request key of the per-camera availability flags (request image key → bool)."""
@@ -81,7 +88,7 @@ def _flag(value: Any, where: str) -> bool:
 
 
 def apply_image_masks(inputs: dict, flags: Mapping[str, bool],
-                      image_names: Mapping[str, str]) -> dict:
+                      image_names: Mapping[str, str], *, mask: bool = True) -> dict:
     """Mask the unavailable cameras of an Inputs transform's output, in place.
 
     Args:
@@ -89,10 +96,13 @@ def apply_image_masks(inputs: dict, flags: Mapping[str, bool],
             ``"image_mask"`` dicts keyed by model image name.
         flags: ``{request image key: available}`` from :func:`read_availability`.
         image_names: request image key → model image name (e.g. ``"base_0_rgb"``).
+        mask: set ``image_mask[name] = False`` for unavailable cameras (pi0 / pi0.5); False
+            keeps the Inputs transform's mask (pi0-FAST's padding convention).
 
     Returns:
-        ``inputs``, with ``image_mask[name] = False`` and a zero image for each camera
-        whose flag is false. Available cameras keep the mask the Inputs transform chose.
+        ``inputs``, with a zero image (and, with ``mask``, ``image_mask[name] = False``)
+        for each camera whose flag is false. Available cameras keep the mask the Inputs
+        transform chose.
     """
     unknown = sorted(set(flags) - set(image_names))
     if unknown:
@@ -110,7 +120,10 @@ def apply_image_masks(inputs: dict, flags: Mapping[str, bool],
         if not available:
             # Zero placeholder plus mask 0: the pixels cannot matter (eq. 9).
             images[name] = np.zeros_like(np.asarray(images[name]))
-            masks[name] = np.False_
+            if mask:
+                masks[name] = np.False_
+            else:
+                masks.setdefault(name, np.True_)
         else:
             masks.setdefault(name, np.True_)
     return inputs
@@ -124,16 +137,32 @@ class MaskMissingCameras:
         inner: the robot's Inputs transform (any ``dict -> dict`` callable).
         image_names: request image key → model image name.
         key: where the flags are in the request (:data:`AVAILABILITY_KEY`).
+        model_type: openpi's model type (``"pi0"``, ``"pi05"``, ``"pi0_fast"``, or its
+            ``ModelType``); under ``pi0_fast`` missing cameras are zeroed, not masked.
     """
 
     inner: Callable[[dict], dict]
     image_names: Mapping[str, str] = dataclasses.field(
         default_factory=lambda: dict(ROBOCASA365_IMAGE_NAMES))
     key: str = AVAILABILITY_KEY
+    model_type: Any = "pi0"
+
+    def __post_init__(self) -> None:
+        if _model_type(self.model_type) not in MODEL_TYPES:
+            raise ValueError(f"model_type {self.model_type!r}: expected one of {MODEL_TYPES}")
 
     def __call__(self, data: dict) -> dict:
         flags = read_availability(data, self.key)
         prefix = self.key + "/"
         rest = {k: v for k, v in data.items()
                 if k != self.key and not (isinstance(k, str) and k.startswith(prefix))}
-        return apply_image_masks(self.inner(rest), flags, self.image_names)
+        return apply_image_masks(self.inner(rest), flags, self.image_names,
+                                 mask=_model_type(self.model_type) != "pi0_fast")
+
+
+MODEL_TYPES = ("pi0", "pi05", "pi0_fast")
+"""openpi's ``ModelType`` values."""
+
+
+def _model_type(model_type: Any) -> str:
+    return str(model_type.value if isinstance(model_type, enum.Enum) else model_type)

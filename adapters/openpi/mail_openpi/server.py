@@ -4,7 +4,15 @@ Same wire behaviour as openpi's ``WebsocketPolicyServer``: metadata first on con
 binary reply per binary request with ``"actions"`` and ``"server_timing"``, a text frame
 with the traceback and close code 1011 on error, ``GET /healthz`` → 200 ``OK``. So
 ``openpi_client.WebsocketClientPolicy`` can drive it too (keys: ``observation/<camera>``,
-``observation/state``, ``prompt``; see :func:`mail_openpi.keys.mail_keys`).
+``observation/state``, ``prompt``; see :func:`mail_openpi.keys.mail_keys`), or — with
+``keys: libero`` (``droid``, ``aloha``, ``robocasa365``, or keys of your own) — openpi's
+example clients for those robots, unchanged.
+
+Images are taken as openpi's own servers take them: uint8 or float in [0, 1], (H, W, 3) or
+(3, H, W), at the declared size or resized (``resize_with_pad`` to 224², say); each is
+converted to what the served policy declares (:func:`mail_openpi.keys.to_declared_image`).
+A message larger than ``max_message_bytes`` (by default a few times the declared inputs,
+as float64 at 224² at least) is refused from its frame header with close code 1009.
 """
 
 from __future__ import annotations
@@ -15,15 +23,16 @@ import logging
 import threading
 import time
 import traceback
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from mail_sdk.serving import EpisodeInfo, ServedPolicy, plain
+from mail_sdk.serving import EpisodeInfo, ServedPolicy, message_limit, plain
 
 from . import codec
-from .keys import EPISODE_KEY, METADATA_KEY, mail_keys
+from .keys import (EPISODE_KEY, METADATA_KEY, PRESETS, OpenPIKeys, get, is_parts, key_name,
+                   mail_keys, to_declared_image)
 from .openpi_transform import read_availability
 
 __all__ = ["OpenPIServer"]
@@ -46,20 +55,35 @@ class OpenPIServer:
         port: int = Field(8000, ge=0, le=65535, description="0: chosen by the OS")
         api_key: str | None = Field(None, description="require `Authorization: Api-Key …`")
         metadata: dict[str, Any] = Field(default_factory=dict, description="sent on connect")
+        keys: Literal["mail", "libero", "droid", "aloha", "robocasa365"] | OpenPIKeys = Field(
+            "mail", description="request keys: mail (observation/<camera>), a preset's keys "
+            "(its camera names must be the served policy's), or your own")
+        max_message_bytes: int | None = Field(
+            None, ge=1024, description="largest request accepted; None: derived from the "
+            "policy's declared inputs")
 
     def __init__(self, served: ServedPolicy, config: "OpenPIServer.Config | None" = None) -> None:
         from websockets.sync.server import serve
 
         self.config = config or self.Config()
         self.served = served
-        self.keys = mail_keys(served.spec.cameras)
+        c = self.config
+        self.keys = (mail_keys(served.spec.cameras) if c.keys == "mail" else
+                     PRESETS[c.keys]["keys"] if isinstance(c.keys, str) else c.keys)
+        missing = sorted({cam.name for cam in served.spec.cameras} - set(self.keys.images))
+        if missing:
+            label = repr(c.keys) if isinstance(c.keys, str) else "(custom)"
+            raise ValueError(f"openpi keys {label} have no request key for cameras {missing} "
+                             f"of policy {served.name!r}; set keys to ones naming them")
+        self.max_message_bytes = c.max_message_bytes or message_limit(
+            served.spec, pixel_bytes=8, min_side=224)
         self.metadata = {**self.config.metadata,
                          METADATA_KEY: {**served.describe(), "keys": self.keys.model_dump(),
                                         "episode_key": EPISODE_KEY}}
         self._metadata_bytes = codec.packb(plain(self.metadata))
         self._ids = itertools.count()
         self._server = serve(self._handle, self.config.host, self.config.port,
-                             compression=None, max_size=None,
+                             compression=None, max_size=self.max_message_bytes,
                              process_request=self._process_request)
         host, port = self._server.socket.getsockname()[:2]
         self.address = (host, port)
@@ -160,16 +184,26 @@ class OpenPIServer:
         flags = read_availability(request, k.availability) if k.availability else {}
         images: dict[str, np.ndarray | None] = {}
         for cam in self.served.spec.cameras:
-            key = k.images[cam.name]
-            if key not in request:
-                raise ValueError(f"request has no image {key!r} for camera {cam.name!r} "
-                                 f"(keys: {sorted(map(str, request))})")
-            images[cam.name] = request[key] if flags.get(key, True) else None
-        if k.state not in request:
-            raise ValueError(f"request has no state {k.state!r}")
-        chunk, infer_ms = self.served.act(episode, prompt, images, request[k.state])
+            name = key_name(k.images[cam.name])
+            where = f"image {name!r} of camera {cam.name!r}"
+            images[cam.name] = (to_declared_image(_need(request, k.images[cam.name], where),
+                                                  cam, where)
+                                if flags.get(name, True) else None)
+        if is_parts(k.state):  # several keys, each a slice of the state, in order
+            state = np.concatenate([np.asarray(_need(request, part.key, "state")).reshape(-1)
+                                    for part in k.state])
+        else:
+            state = _need(request, k.state, "state")
+        chunk, infer_ms = self.served.act(episode, prompt, images, state)
         reply: dict[str, Any] = {k.actions: chunk.actions,
                                  "server_timing": {"infer_ms": infer_ms}}
         if chunk.metadata:
             reply["mail/metadata"] = plain(dict(chunk.metadata))
         return reply
+
+
+def _need(request: dict, key: Any, what: str) -> Any:
+    try:
+        return get(request, key)
+    except KeyError as e:
+        raise ValueError(f"{what}: {e.args[0]}") from None

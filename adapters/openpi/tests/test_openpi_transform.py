@@ -102,3 +102,48 @@ print('ok')
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "ok"
+
+
+def droid_fast_inputs(data: dict) -> dict:
+    """openpi's DroidInputs under ModelType.PI0_FAST: the padding slot base_1_rgb is a zero
+    image that stays *unmasked* — FAST checkpoints are trained that way."""
+    base = data["observation/exterior_image_1_left"]
+    return {"image": {"base_0_rgb": base, "base_1_rgb": np.zeros_like(base),
+                      "wrist_0_rgb": data["observation/wrist_image_left"]},
+            "image_mask": {"base_0_rgb": np.True_, "base_1_rgb": np.True_,
+                           "wrist_0_rgb": np.True_}}
+
+
+DROID_FAST_NAMES = {"observation/exterior_image_1_left": "base_0_rgb",
+                    "observation/wrist_image_left": "wrist_0_rgb"}
+
+
+@pytest.mark.parametrize("model_type, wrist_mask", [("pi0_fast", True), ("pi0", False),
+                                                    ("pi05", False)])
+def test_pi0_fast_follows_openpis_convention_missing_cameras_zeroed_not_masked(model_type,
+                                                                             wrist_mask):
+    img = np.full((224, 224, 3), 90, np.uint8)
+    data = {"observation/exterior_image_1_left": img, "observation/wrist_image_left": img + 1,
+            AVAILABILITY_KEY: {"observation/exterior_image_1_left": np.True_,
+                               "observation/wrist_image_left": np.False_}}
+    out = MaskMissingCameras(droid_fast_inputs, DROID_FAST_NAMES, model_type=model_type)(data)
+    assert bool(out["image_mask"]["wrist_0_rgb"]) is wrist_mask
+    assert not out["image"]["wrist_0_rgb"].any()  # zero placeholder either way
+    assert bool(out["image_mask"]["base_0_rgb"]) and out["image"]["base_0_rgb"].mean() == 90
+
+
+def test_model_type_accepts_openpis_enum_and_refuses_unknown_ones():
+    import enum
+
+    class ModelType(enum.Enum):  # openpi.models.model.ModelType's values
+        PI0 = "pi0"
+        PI0_FAST = "pi0_fast"
+        PI05 = "pi05"
+
+    t = MaskMissingCameras(droid_fast_inputs, DROID_FAST_NAMES, model_type=ModelType.PI0_FAST)
+    img = np.ones((4, 4, 3), np.uint8)
+    out = t({"observation/exterior_image_1_left": img, "observation/wrist_image_left": img,
+             AVAILABILITY_KEY: {"observation/wrist_image_left": np.False_}})
+    assert out["image_mask"]["wrist_0_rgb"]
+    with pytest.raises(ValueError, match="model_type 'pi1'"):
+        MaskMissingCameras(droid_fast_inputs, DROID_FAST_NAMES, model_type="pi1")
