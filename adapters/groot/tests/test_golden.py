@@ -224,3 +224,17 @@ def test_mail_serve_modality_config_reads_as_upstream_clients_read_it(golden_ser
         want = {**body["as_json"],
                 **({"action_configs": None} if modality == "action" else {})}
         assert plain[modality]["as_json"] == want, modality
+
+
+def test_weights_of_an_upstream_server_come_from_config():
+    """Stock servers report no checkpoint; the config names it, so a results store can
+    refuse to mix two checkpoints served under one name (PolicySpec.weights)."""
+    srv = ReplayServer("n1.6-msgpack-numpy")
+    try:
+        kw = dict(port=srv.port, preset="robocasa365", cameras=CAMS, connect_timeout_s=5)
+        with GrootPolicy(**kw) as g:
+            assert g.spec.weights is None
+        with GrootPolicy(**kw, weights="nvidia/GR00T-N1.6-3B@robocasa365") as g:
+            assert g.spec.weights == "nvidia/GR00T-N1.6-3B@robocasa365"
+    finally:
+        srv.close()

@@ -129,3 +129,37 @@ def test_mail_serve_kill_exits_the_process_and_releases_the_port(enabled):
             s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             s.bind(("127.0.0.1", port))
             s.listen()
+
+
+def test_a_dead_serving_loop_ends_mail_serve_with_status_1(monkeypatch, capsys):
+    """Not a client's doing (those get error replies), but should the loop itself die,
+    `mail serve` must not live on holding the port: it exits 1 naming the cause."""
+    import argparse
+
+    from mail_groot.server import GrootServer
+    from mail_sdk.cli import serve as cli_serve
+
+    def dies(self, zmq):
+        raise RuntimeError("the loop broke")
+
+    monkeypatch.setattr(GrootServer, "_loop", dies)
+    args = argparse.Namespace(policy="toy-servo", protocol="groot", host="127.0.0.1", port=0,
+                              config=None, sessions=1, option=[])
+    assert cli_serve.run(args) == 1
+    assert "the serving loop died: RuntimeError: the loop broke" in capsys.readouterr().err
+
+
+def test_weights_from_config_or_from_mail_serve(monkeypatch):
+    from mail_groot.client import GrootPolicy
+
+    policy = ProbePolicy()
+    monkeypatch.setattr(policy, "spec", policy.spec.model_copy(update={"weights": "sha256:p"}))
+    server = serve(policy, "groot", port=0).start()
+    try:
+        port = server.address[1]
+        with GrootPolicy(port=port, connect_timeout_s=5) as g:
+            assert g.spec.weights == "sha256:p"  # from the server's declaration
+        with pytest.raises(ValueError, match="serves weights 'sha256:p'.*'sha256:q'"):
+            GrootPolicy(port=port, weights="sha256:q", connect_timeout_s=5)
+    finally:
+        server.close()
