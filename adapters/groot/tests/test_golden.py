@@ -238,3 +238,12 @@ def test_weights_of_an_upstream_server_come_from_config():
             assert g.spec.weights == "nvidia/GR00T-N1.6-3B@robocasa365"
     finally:
         srv.close()
+
+
+def test_the_readmes_custom_layout_is_a_valid_config():
+    import yaml
+
+    block = (Path(__file__).parents[1] / "README.md").read_text().split("```yaml")[1]
+    config = yaml.safe_load(block.split("```")[0])["policy"]["config"]
+    c = GrootPolicy.Config(**config)
+    assert c.layout.action_dim == 8 and [s.key for s in c.layout.state] == ["arm", "gripper"]

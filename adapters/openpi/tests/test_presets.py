@@ -262,3 +262,18 @@ def test_a_frame_declaring_500_mb_is_refused_from_its_header():
         ok.close()
     finally:
         server.close()
+
+
+def test_the_tutorials_custom_layout_is_a_valid_config():
+    """docs/tutorial-1-policy.md §8 shows how to add a layout; it must stay valid."""
+    from pathlib import Path
+
+    import yaml
+
+    page = (Path(__file__).parents[3] / "docs" / "tutorial-1-policy.md").read_text()
+    block = page.split("## 8.")[1].split("```yaml")[1].split("```")[0]
+    config = yaml.safe_load(block)["arms"][0]["policy"]["config"]
+    c = OpenPIPolicy.Config(**config)
+    assert c.keys.images["hand"] == ("observation", "images", "hand")
+    assert [(s.key, s.start, s.stop) for s in c.keys.state] == [
+        ("observation/arm_joints", 0, 7), ("observation/gripper", 7, 8)]
