@@ -5,7 +5,6 @@ end it only where `kill` is enabled."""
 import os
 import socket
 import struct
-import subprocess
 import sys
 import time
 

@@ -27,7 +27,7 @@ from mail_sdk import ActionChunk, CameraSpec, Observation, PolicySpec
 from mail_sdk.serving import RemotePolicyError
 
 from . import codec
-from .keys import (EPISODE_KEY, METADATA_KEY, PRESETS, OpenPIKeys, key_name, put,
+from .keys import (EPISODE_KEY, METADATA_KEY, PRESETS, OpenPIKeys, key_name, write_key,
                    resize_with_pad)
 
 __all__ = ["OpenPIPolicy"]
@@ -309,7 +309,7 @@ class OpenPIPolicy:
             if p.image_size is not None:
                 px = resize_with_pad(np.asarray(px), p.image_size, p.image_size)
             px = np.asarray(px)
-            put(req, p.keys.images[cam.name],
+            write_key(req, p.keys.images[cam.name],
                 np.ascontiguousarray(px.transpose(2, 0, 1)) if p.keys.channel_first else px)
             flags[key_name(p.keys.images[cam.name])] = np.bool_(frame.available)
         state = observation.proprio
@@ -325,7 +325,7 @@ class OpenPIPolicy:
             if part.stop > state.shape[0]:
                 raise ValueError(f"openpi state key {key_name(part.key)!r} takes entries "
                                  f"[{part.start}:{part.stop}] of a {state.shape[0]}-entry state")
-            put(req, part.key, np.array(state[part.start:part.stop]))
+            write_key(req, part.key, np.array(state[part.start:part.stop]))
         req[p.keys.prompt] = observation.instruction
         if self.config.send_availability and p.keys.availability:
             req[p.keys.availability] = flags

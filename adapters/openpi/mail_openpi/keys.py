@@ -29,7 +29,7 @@ from mail_sdk import CameraSpec, Role
 from .openpi_transform import AVAILABILITY_KEY
 
 __all__ = ["EPISODE_KEY", "METADATA_KEY", "KeyPath", "StateKey", "OpenPIKeys", "PRESETS",
-           "key_name", "put", "get", "is_parts",
+           "key_name", "write_key", "read_key", "is_parts",
            "LIBERO", "DROID", "ALOHA", "ROBOCASA365", "resize_with_pad", "to_declared_image",
            "mail_keys"]
 
@@ -51,14 +51,14 @@ def key_name(key: KeyPath) -> str:
     return "/".join(_path(key))
 
 
-def put(request: dict, key: KeyPath, value: Any) -> None:
+def write_key(request: dict, key: KeyPath, value: Any) -> None:
     *parents, last = _path(key)
     for p in parents:
         request = request.setdefault(p, {})
     request[last] = value
 
 
-def get(request: Mapping, key: KeyPath) -> Any:
+def read_key(request: Mapping, key: KeyPath) -> Any:
     """``request`` at ``key``; ``KeyError`` naming the key and what was there instead."""
     node: Any = request
     for depth, p in enumerate(_path(key)):

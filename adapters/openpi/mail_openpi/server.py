@@ -31,8 +31,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from mail_sdk.serving import EpisodeInfo, ServedPolicy, message_limit, plain
 
 from . import codec
-from .keys import (EPISODE_KEY, METADATA_KEY, PRESETS, OpenPIKeys, get, is_parts, key_name,
-                   mail_keys, to_declared_image)
+from .keys import (EPISODE_KEY, METADATA_KEY, PRESETS, OpenPIKeys, is_parts, key_name,
+                   mail_keys, read_key, to_declared_image)
 from .openpi_transform import read_availability
 
 __all__ = ["OpenPIServer"]
@@ -204,6 +204,6 @@ class OpenPIServer:
 
 def _need(request: dict, key: Any, what: str) -> Any:
     try:
-        return get(request, key)
+        return read_key(request, key)
     except KeyError as e:
         raise ValueError(f"{what}: {e.args[0]}") from None

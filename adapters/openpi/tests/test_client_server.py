@@ -130,7 +130,8 @@ def test_upstream_openpi_client_drives_mail_serve(probe_server):
 
 def test_bad_request_gets_an_error_frame_upstream_clients_understand(probe_server):
     up = WebsocketClientPolicy("127.0.0.1", probe_server[1].address[1])
-    with pytest.raises(RuntimeError, match="camera 'robot0_eye_in_hand': request has no 'observation/robot0_eye_in_hand'"):
+    with pytest.raises(RuntimeError, match="camera 'robot0_eye_in_hand': request has no "
+                                           "'observation/robot0_eye_in_hand'"):
         up.infer({"prompt": "x"})
 
 

@@ -14,7 +14,7 @@ from mail_probe import free_port
 from mail_sdk import ActionChunk, CameraSpec, Frame, Observation, PolicySpec, Provenance, Role
 from mail_sdk.serving import RemotePolicyError, serve
 from mail_openpi.client import OpenPIPolicy
-from mail_openpi.keys import PRESETS, OpenPIKeys, StateKey
+from mail_openpi.keys import PRESETS, OpenPIKeys
 
 openpi_server = pytest.importorskip("openpi_server", reason="pip install openpi-server==0.1.0")
 from openpi_client import base_policy, image_tools  # noqa: E402
