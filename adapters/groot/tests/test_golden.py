@@ -247,3 +247,23 @@ def test_the_readmes_custom_layout_is_a_valid_config():
     config = yaml.safe_load(block.split("```")[0])["policy"]["config"]
     c = GrootPolicy.Config(**config)
     assert c.layout.action_dim == 8 and [s.key for s in c.layout.state] == ["arm", "gripper"]
+
+
+@pytest.mark.parametrize("language", [M.INSTRUCTION, [M.INSTRUCTION], np.array(M.INSTRUCTION),
+                                      np.array([M.INSTRUCTION])])
+def test_mail_serve_takes_the_language_in_every_form_gr00t_clients_send(language):
+    policy = GoldenPolicy("n1.5")
+    server = serve(policy, "groot", port=0, layout=ROBOCASA365, api="n1.5").start()
+    try:
+        n15 = MsgpackSerializer("n1.5")
+        request = n15.from_bytes(golden("n1.5", "get_action.request.unbatched"))
+        request["data"][M.N15_LANGUAGE] = language
+        reply = n15.from_bytes(ask(server.address[1], n15.to_bytes(request)))
+        assert policy.seen[-1].instruction == M.INSTRUCTION
+        assert reply["action.end_effector_position"].shape == (16, 3)
+        request["data"][M.N15_LANGUAGE] = np.arange(3)
+        reply = n15.from_bytes(ask(server.address[1], n15.to_bytes(request)))
+        assert reply["error"] == (f"ValueError: language {M.N15_LANGUAGE!r} must hold a string, "
+                                  "got int64 array")
+    finally:
+        server.close()
