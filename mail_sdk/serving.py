@@ -267,7 +267,8 @@ class ProtocolServer(Protocol):
     address: tuple[str, int]
 
     def serve_forever(self) -> None:
-        """Serve in the calling thread until :meth:`close`."""
+        """Serve in the calling thread until :meth:`close` (or the protocol's own stop
+        request, e.g. GR00T's ``kill`` where enabled); raise if serving itself fails."""
 
     def start(self) -> "ProtocolServer":
         """Serve in a background thread; returns self."""

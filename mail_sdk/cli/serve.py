@@ -71,10 +71,11 @@ def run(args) -> int:
     host, port = server.address
     print(f"serving {args.policy} over {args.protocol} on {host}:{port}", flush=True)
 
-    stop = threading.Event()
+    stop, signalled = threading.Event(), threading.Event()
     ended: list[BaseException | None] = []  # set when the serving loop returns or dies
 
     def _stop(signum, frame):  # noqa: ARG001
+        signalled.set()
         stop.set()
 
     def _serve() -> None:
@@ -96,7 +97,7 @@ def run(args) -> int:
         close = getattr(policy, "close", None)
         if callable(close):
             close()
-    if ended and ended[0] is not None:
+    if ended and ended[0] is not None and not signalled.is_set():
         e = ended[0]
         print(f"mail serve: the serving loop died: {type(e).__name__}: {e}", file=sys.stderr,
               flush=True)
