@@ -277,3 +277,34 @@ def test_the_tutorials_custom_layout_is_a_valid_config():
     assert c.keys.images["hand"] == ("observation", "images", "hand")
     assert [(s.key, s.start, s.stop) for s in c.keys.state] == [
         ("observation/arm_joints", 0, 7), ("observation/gripper", 7, 8)]
+
+
+def test_mail_serve_with_droid_keys_takes_openpis_droid_example_request():
+    """What openpi's DROID client sends (make_droid_example's keys: two 224² images, joint
+    and gripper positions) drives a `mail serve --option keys=droid` policy unchanged."""
+    cams = (CameraSpec(name="exterior_image_1_left", role=Role.THIRD_PERSON, height=90,
+                       width=160),
+            CameraSpec(name="wrist_image_left", role=Role.WRIST, height=90, width=160))
+    policy = Flat(cams, 8)
+    server = serve(policy, "openpi", port=0, keys="droid").start()
+    try:
+        client = WebsocketClientPolicy(host="127.0.0.1", port=server.address[1])
+        rng = np.random.default_rng(3)
+        ramp = np.add.outer(np.arange(90), np.arange(160))  # smooth: resampling keeps it
+        frames = {c.name: np.repeat((ramp + 10 * i)[..., None] % 256, 3, 2).astype(np.uint8)
+                  for i, c in enumerate(cams)}
+        request = {f"observation/{n}": image_tools.resize_with_pad(f, 224, 224)
+                   for n, f in frames.items()}
+        request.update({"observation/joint_position": rng.random(7),
+                        "observation/gripper_position": rng.random(1), "prompt": "do something"})
+        client.infer(request)
+        obs = policy.seen[-1]
+        np.testing.assert_array_equal(obs.proprio, np.concatenate(
+            [request["observation/joint_position"], request["observation/gripper_position"]]))
+        for c in cams:  # back at the declared size, close to the frame the client resized
+            px = obs.frames[c.name].pixels
+            assert px.shape == (90, 160, 3)
+            assert np.abs(px.astype(int) - frames[c.name]).mean() < 2, c.name
+        assert obs.instruction == "do something"
+    finally:
+        server.close()
