@@ -40,7 +40,8 @@ log = logging.getLogger(__name__)
 
 
 class GrootServer:
-    """A ZMQ REP server speaking Isaac-GR00T's protocol for one :class:`ServedPolicy`."""
+    """Isaac-GR00T's ZMQ service (as its REP servers answer REQ clients) for one
+    :class:`ServedPolicy`."""
 
     class Config(BaseModel):
         model_config = ConfigDict(extra="forbid")
