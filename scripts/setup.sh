@@ -24,6 +24,9 @@ pip install -q "numpy<2" mujoco==3.3.7 robosuite==1.5.2
 pip install -q -e ".[ray,report,test]" -e "envs/robosuite[embedded]" -e envs/robocasa \
   -e policies/reference -e adapters/openpi -e adapters/groot -e predictors/flow \
   -e "predictors/persistworld[tiny]" -e gates
+# openpi-server: the real upstream server the mail-openpi tests talk to; its own pins are only
+# openpi-client and websockets, which the line above already installed.
+pip install -q --no-deps openpi-server==0.1.0
 pip uninstall -y -q opencv-python || true
 pip install -q --force-reinstall --no-deps opencv-python-headless==4.11.0.86
 rm -rf .test-plugins
