@@ -80,6 +80,7 @@ _PARAMS = {  # kind -> (required, allowed) parameter names
     FaultKind.BURST: (("p",), ("p", "length", "duration")),
 }
 _ROLE_ORDER = (Role.WRIST, Role.THIRD_PERSON)
+ONSET_DECIMALS = 6  # onset fractions are kept, keyed and stored to this many decimals
 
 
 class FaultOp(_Model):
@@ -124,6 +125,19 @@ class FaultOp(_Model):
                 raise ValueError(f"{self.kind.value}: takes no {name} (allowed: "
                                  f"{', '.join(allowed) or 'none'})")
         return self
+
+    @field_validator("onset", mode="after")
+    @classmethod
+    def _six_decimals(cls, v: float | None) -> float | None:
+        # The store keys rollouts by the onset to 6 decimals: the schedule holds that value,
+        # so its name, its job key and the stored row are one key (resume finds it).
+        if v is None:
+            return None
+        f = round(v, ONSET_DECIMALS)
+        if not 0.0 < f < 1.0:
+            raise ValueError(f"onset fraction {v} rounds to {f} at {ONSET_DECIMALS} decimals; "
+                             "it must lie in (0, 1)")
+        return f
 
     @field_validator("roles", mode="after")
     @classmethod

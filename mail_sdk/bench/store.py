@@ -12,15 +12,27 @@ Tables:
 
 Each rollout is written in its own transaction by a single writer (the driver process), so a
 ``kill -9`` loses at most the rollouts in flight and never leaves a half-written row; the
-primary key makes writes idempotent (a second write of a key is ignored).
+primary key makes writes idempotent (a second write of a key is ignored). A run claims the
+store (``begin_run``: an exclusive ``flock``, released when the process ends, even by
+``kill -9``), so a second ``mail run`` on the same file refuses instead of running everything
+twice.
+
+Our files are marked (``PRAGMA application_id``): a file that is not a results store — another
+program's database, random bytes, a damaged file — is refused with one clear error, and
+nothing is ever written into it. Every SQLite failure surfaces as ``StoreError``.
 """
 
 from __future__ import annotations
 
+import errno
+import functools
 import io
 import json
+import os
+import socket
 import sqlite3
 import time
+import urllib.parse
 import zlib
 from pathlib import Path
 from typing import Any, Iterable
@@ -29,10 +41,17 @@ import numpy as np
 
 from ..records import RolloutRecord
 from ..types import Condition
+from .faults import ONSET_DECIMALS
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover — not POSIX: concurrent runs are not detected
+    fcntl = None
 
 __all__ = ["ResultsStore", "StoreError"]
 
 _HEALTHY = -1.0  # onset column value of the healthy rollout (NULL would break the key)
+APPLICATION_ID = 0x4D41494C  # "MAIL" in the SQLite header: this file is a results store
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -85,7 +104,33 @@ def _unpack_array(blob: bytes | None) -> np.ndarray | None:
 
 
 def _onset_col(onset: float | None) -> float:
-    return _HEALTHY if onset is None else round(float(onset), 6)
+    return _HEALTHY if onset is None else round(float(onset), ONSET_DECIMALS)
+
+
+def _guarded(method):
+    """Any SQLite failure inside a store method becomes one ``StoreError`` naming the file."""
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except sqlite3.Error as e:
+            raise self._error(e) from None
+    return wrapper
+
+
+def _tables(db: sqlite3.Connection) -> dict[str, list[str]]:
+    names = [r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table' AND "
+                                      "name NOT LIKE 'sqlite_%' ORDER BY name")]
+    return {n: [c[1] for c in db.execute(f"PRAGMA table_info(\"{n}\")")] for n in names}
+
+
+def _our_tables() -> dict[str, list[str]]:
+    db = sqlite3.connect(":memory:")
+    try:
+        db.executescript(_SCHEMA)
+        return _tables(db)
+    finally:
+        db.close()
 
 
 class ResultsStore:
@@ -102,25 +147,135 @@ class ResultsStore:
 
     def __init__(self, path: str | Path, *, readonly: bool = False):
         self.path = Path(path)
-        if readonly:
-            if not self.path.exists():
-                raise StoreError(f"no results store at {str(self.path)!r}")
-            self._db = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True, timeout=30)
-        else:
+        self._claim: int | None = None  # a descriptor of the file, for the run's flock
+        self._created = False
+        try:
+            self._db = self._open_ro() if readonly else self._open_rw()
+            self._db.execute("PRAGMA busy_timeout=30000")
+        except sqlite3.Error as e:
+            raise self._error(e) from None
+
+    def _open_ro(self) -> sqlite3.Connection:
+        if self.path.is_dir():
+            raise StoreError(f"{self.path} is a folder, not a results store")
+        if not self.path.is_file():
+            raise StoreError(f"no results store at {str(self.path)!r}")
+        # A URI (mode=ro never creates a file): its path must be %-escaped, or a '#' or '%'
+        # in it would name another file.
+        uri = f"file:{urllib.parse.quote(str(self.path.resolve()))}?mode=ro"
+        db = sqlite3.connect(uri, uri=True, timeout=30)
+        try:
+            fresh = self._identify(db)
+        except sqlite3.OperationalError:
+            # A WAL store on read-only media cannot get its -shm file: read it as immutable
+            # (a store that was closed cleanly has everything in the main file).
+            db.close()
+            db = sqlite3.connect(uri + "&immutable=1", uri=True, timeout=30)
+            fresh = self._identify(db)
+        if fresh:
+            db.close()
+            raise StoreError(f"{self.path} holds no results yet (an empty file)")
+        return db
+
+    def _open_rw(self) -> sqlite3.Connection:
+        if self.path.is_dir():
+            raise StoreError(f"{self.path} is a folder, not a results store; give a file path, "
+                             f"e.g. {self.path / 'results.sqlite'}")
+        above = next(p for p in self.path.parents if p.exists())
+        if not above.is_dir():
+            raise StoreError(f"cannot create results store {self.path}: {str(above)!r} is a "
+                             "file, not a folder")
+        try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._db = sqlite3.connect(self.path, timeout=30, isolation_level=None)
-            self._db.execute("PRAGMA journal_mode=WAL")
+        except OSError as e:
+            raise self._error(e) from None
+        self._created = not self.path.exists()
+        try:  # held until close(), after the connection: closing a descriptor of the file
+            # would drop the POSIX locks SQLite holds on it
+            self._claim = os.open(self.path, os.O_RDONLY | os.O_CREAT, 0o644)
+        except OSError as e:
+            raise self._error(e) from None
+        db = sqlite3.connect(self.path, timeout=30, isolation_level=None)
+        try:
+            fresh = self._identify(db)  # reads only: nothing is written to a foreign file
+            db.execute("PRAGMA journal_mode=WAL")
             # NORMAL in WAL mode: committed transactions survive a process crash (kill -9).
-            self._db.execute("PRAGMA synchronous=NORMAL")
-            self._db.executescript(_SCHEMA)
-            cols = {r[1] for r in self._db.execute("PRAGMA table_info(arms)")}
+            db.execute("PRAGMA synchronous=NORMAL")
+            db.executescript(_SCHEMA)
+            if fresh or db.execute("PRAGMA application_id").fetchone()[0] != APPLICATION_ID:
+                db.execute(f"PRAGMA application_id={APPLICATION_ID}")  # new, or written before
+            cols = {r[1] for r in db.execute("PRAGMA table_info(arms)")}
             if "weights" not in cols:  # a store written before weights were recorded
-                self._db.execute("ALTER TABLE arms ADD COLUMN weights TEXT")
-        self._db.execute("PRAGMA busy_timeout=30000")
+                db.execute("ALTER TABLE arms ADD COLUMN weights TEXT")
+        except BaseException:
+            db.close()
+            os.close(self._claim)
+            self._claim = None
+            self._remove_if_created()
+            raise
+        return db
+
+    def _identify(self, db: sqlite3.Connection) -> bool:
+        """True for an empty database (a new store), False for ours; refuses anything else."""
+        app = db.execute("PRAGMA application_id").fetchone()[0]
+        tables = _tables(db)
+        if app == APPLICATION_ID:
+            return False
+        ours = _our_tables()
+        if app == 0 and not tables:
+            return True
+        # Written before stores were marked: only our tables, with our columns.
+        if app == 0 and all(t in ours and set(cols) <= set(ours[t])
+                            for t, cols in tables.items()):
+            return False
+        listed = ", ".join(sorted(tables)) or "none"
+        raise StoreError(f"{self.path} is an SQLite database but not a MAIL-Bench results store "
+                         f"(application id {app:#x}, tables: {listed}); nothing was written to "
+                         "it: use another --store")
+
+    def _error(self, e: sqlite3.Error | OSError) -> StoreError:
+        """One clear line for an SQLite (or file system) failure on this store."""
+        msg = e.strerror if isinstance(e, OSError) else str(e)
+        where = str(self.path)
+        denied = isinstance(e, OSError) and e.errno in (errno.EACCES, errno.EPERM, errno.EROFS)
+        if "not a database" in msg or "malformed" in msg or "disk I/O" in msg:
+            why = (f"{where} is damaged or not an SQLite file ({msg}); use another --store, or "
+                   "restore the file from a copy")
+        elif denied or "readonly" in msg or "unable to open" in msg:
+            folder = self.path.parent
+            if self.path.exists() and not os.access(self.path, os.W_OK):
+                hint = "the file is read-only"
+            elif not os.access(folder, os.W_OK):
+                hint = (f"its folder {str(folder)!r} is read-only (SQLite needs to create "
+                        f"{self.path.name}-wal and -shm beside it)")
+            else:
+                hint = msg
+            why = f"cannot write results store {where}: {hint}; use another --store"
+        else:
+            why = f"results store {where}: {msg}"
+        return StoreError(why)
 
     # -- context -----------------------------------------------------------------------
     def close(self) -> None:
+        """Close the store; a file this object created and never wrote to is removed again
+        (a command that fails validation leaves no empty store behind)."""
+        try:
+            empty = self._created and not self._db.execute(
+                "SELECT EXISTS (SELECT 1 FROM runs) OR EXISTS (SELECT 1 FROM rollouts)"
+            ).fetchone()[0]
+        except sqlite3.Error:
+            empty = False
         self._db.close()
+        if self._claim is not None:  # after the connection (see _open_rw); drops the flock
+            os.close(self._claim)
+            self._claim = None
+        if empty:
+            self._remove_if_created()
+
+    def _remove_if_created(self) -> None:
+        if self._created:
+            for suffix in ("", "-wal", "-shm", "-journal"):
+                Path(f"{self.path}{suffix}").unlink(missing_ok=True)
 
     def __enter__(self) -> "ResultsStore":
         return self
@@ -129,6 +284,7 @@ class ResultsStore:
         self.close()
 
     # -- runs --------------------------------------------------------------------------
+    @_guarded
     def begin_run(self, *, suite: str, suite_info: dict[str, dict], scene_hashes: dict[str, str],
                   arms: Iterable, config: dict, plugins: dict, git_revision: str | None,
                   command: str = "", privileged: Iterable[str] = ()) -> int:
@@ -139,7 +295,11 @@ class ResultsStore:
                 names, or an arm of the same name with a different definition.
         """
         arms = list(arms)
+        self._claim_run()
         with self._tx():
+            self._db.execute("INSERT OR REPLACE INTO meta VALUES ('writer', ?)", (json.dumps(
+                {"pid": os.getpid(), "host": socket.gethostname(), "command": command,
+                 "started": time.strftime("%Y-%m-%d %H:%M:%S")}),))
             row = self._db.execute("SELECT value FROM meta WHERE key='suite'").fetchone()
             if row and row[0] != suite:
                 raise StoreError(f"{self.path} holds results of suite {row[0]!r}, not {suite!r}; "
@@ -180,6 +340,21 @@ class ResultsStore:
                  json.dumps(sorted(set(privileged)))))
             return int(cur.lastrowid)
 
+    def _claim_run(self) -> None:
+        """Take the store for this run; another live run holding it is one clear error."""
+        if fcntl is None or self._claim is None:
+            return
+        try:
+            fcntl.flock(self._claim, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            row = self._db.execute("SELECT value FROM meta WHERE key='writer'").fetchone()
+            w = json.loads(row[0]) if row else {}
+            by = (f" (pid {w.get('pid')} on {w.get('host')}, since {w.get('started')}: "
+                  f"{w.get('command') or 'no command recorded'})" if w else "")
+            raise StoreError(f"{self.path} is being written by another run{by}; wait for it to "
+                             "finish, or use another --store") from None
+
+    @_guarded
     def mark_privileged(self, run_id: int, arms: Iterable[str]) -> None:
         """Add arms whose policy read privileged simulator state to the run's record."""
         row = self._db.execute("SELECT privileged FROM runs WHERE id=?", (run_id,)).fetchone()
@@ -187,10 +362,12 @@ class ResultsStore:
         self._db.execute("UPDATE runs SET privileged=? WHERE id=?",
                          (json.dumps(sorted(have | set(arms))), run_id))
 
+    @_guarded
     def end_run(self, run_id: int, summary: dict) -> None:
         self._db.execute("UPDATE runs SET finished=?, summary=? WHERE id=?",
                          (time.time(), json.dumps(summary, default=str), run_id))
 
+    @_guarded
     def runs(self) -> list[dict]:
         """Every recorded invocation: config, plugin versions, git revision, hashes."""
         cur = self._db.execute("SELECT * FROM runs ORDER BY id")
@@ -204,16 +381,19 @@ class ResultsStore:
             out.append(d)
         return out
 
+    @_guarded
     def suite_info(self) -> dict[str, dict]:
         """task → {"n_scenes", "category", "horizon"} for the run's suite."""
         return {t: {"n_scenes": n, "category": c, "horizon": h}
                 for t, n, c, h in self._db.execute("SELECT * FROM suite ORDER BY task")}
 
+    @_guarded
     def suite_name(self) -> str | None:
         row = self._db.execute("SELECT value FROM meta WHERE key='suite'").fetchone()
         return row[0] if row else None
 
     # -- rollouts ----------------------------------------------------------------------
+    @_guarded
     def write(self, record: RolloutRecord, *, fault: str = "", actions: np.ndarray | None = None,
               queries: list[dict] | None = None, trace: dict | None = None,
               run_id: int | None = None, replace_errored: bool = False) -> bool:
@@ -279,16 +459,19 @@ class ResultsStore:
         marks = ", ".join("?" * len(arms))
         return f"WHERE {extra} AND arm IN ({marks})", tuple(arms)
 
+    @_guarded
     def rollouts(self, arms: list[str] | None = None) -> list[RolloutRecord]:
         """Healthy and official-cell rollouts (what S_MAIL is computed from)."""
         where, params = self._arm_filter(arms, "fault = ''")
         return [r for _, r in self._select(where, params)]
 
+    @_guarded
     def aux_rollouts(self, arms: list[str] | None = None) -> list[tuple[str, RolloutRecord]]:
         """Rollouts under auxiliary fault schedules, as (schedule, record); diagnostic only."""
         where, params = self._arm_filter(arms, "fault != ''")
         return self._select(where, params)
 
+    @_guarded
     def _blob(self, column: str, key: tuple, fault: str) -> bytes | None:
         arm, task, scene, cond, onset, seed = key[:6]
         if len(key) > 6:
@@ -317,6 +500,7 @@ class ResultsStore:
         """The audit trace (healthy rollouts: per-step sim-state digests)."""
         return _unpack(self._blob("trace", key, fault))
 
+    @_guarded
     def done(self) -> dict[tuple, str]:
         """Key (arm, task, scene, condition, onset, seed, fault) → status, for resuming."""
         return {(a, t, s, c, None if o == _HEALTHY else o, sd, f): st
@@ -324,6 +508,7 @@ class ResultsStore:
                     "SELECT arm, task, scene, condition, onset, seed, fault, status "
                     "FROM rollouts")}
 
+    @_guarded
     def healthy(self, arm: str, task: str, scene: int, seed: int
                 ) -> tuple[RolloutRecord, np.ndarray, dict | None] | None:
         """The healthy rollout of a scene with its actions and trace, if recorded."""
@@ -334,6 +519,7 @@ class ResultsStore:
         key = (arm, task, scene, "H", None, seed)
         return recs[0][1], self.actions(key), self.trace(key)
 
+    @_guarded
     def integrity(self) -> str:
         """SQLite's own integrity check ("ok" when the file is sound)."""
         return self._db.execute("PRAGMA integrity_check").fetchone()[0]

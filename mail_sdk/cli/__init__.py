@@ -20,12 +20,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from ..bench.store import StoreError
+
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except StoreError as e:  # a damaged or unreadable store found mid-command: one line
+        print(f"mail {args.command}: {e}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -51,14 +51,14 @@ def open_store(path: str):
     if not Path(path).is_file():
         raise SystemExit(f"mail: no results store at {path!r} (write one with `mail run`)")
     try:
-        from ..bench.store import ResultsStore
+        from ..bench.store import ResultsStore, StoreError
     except ImportError as e:
         raise SystemExit(f"mail: cannot open {path!r}: the results store "
                          f"(mail_sdk.bench.store) is unavailable: {e}") from None
     try:
         return ResultsStore(path, readonly=True)  # a report never writes (a run may be live)
-    except Exception as e:  # noqa: BLE001 — a corrupt or foreign file: say which
-        raise SystemExit(f"mail: cannot open results store {path!r}: {e}") from None
+    except StoreError as e:  # a damaged, foreign or unreadable file: it says which and why
+        raise SystemExit(f"mail report: {e}") from None
 
 
 def _pairs(specs: list[str] | None) -> list[tuple[str, str]] | None:
@@ -95,6 +95,9 @@ def run(args) -> int:
     from ..scoring.export import rollouts_csv, write_parquet
     from ..scoring.report import build_tables, html_report, render_tables
 
+    if args.resamples < 0:
+        raise SystemExit(f"mail report: --resamples must be ≥ 0 (0 skips the intervals), got "
+                         f"{args.resamples}")
     store = open_store(args.store)
     records = store.rollouts()  # all arms: an unknown --arms name is reported against them
     if args.run_seed is not None:
