@@ -13,6 +13,7 @@ An arms file is YAML::
           third_person: {predictor: {name: persistworld}, gate: {name: world-model}}
           all_vision:   {predictor: {name: flow}, gate: {name: flow}}   # each role under B
         faults: ["blackout:wrist@0.3"]   # optional auxiliary schedules (diagnostic)
+        deadlines: {policy: 120, predictor: 120, gate: 30, env: 120}   # optional, seconds
 
 Every error names the arm and the field, e.g.
 ``arm 'MINT': routes.wrist.gate.name: unknown gate 'flw'. Did you mean 'flow'?``
@@ -28,10 +29,11 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from .plugins import validation_summary
 from .types import Role
 
-__all__ = ["ArmsError", "PluginRef", "RouteSpec", "Routes", "Arm", "load_arms", "parse_arms",
-           "check_arms"]
+__all__ = ["ArmsError", "PluginRef", "RouteSpec", "Routes", "Deadlines", "Arm", "load_arms",
+           "parse_arms", "check_arms", "build_arms"]
 
 
 class ArmsError(ValueError):
@@ -75,6 +77,26 @@ class Routes(_Spec):
                 if getattr(self, k) is not None]
 
 
+class Deadlines(_Spec):
+    """Seconds one call of a plugin may take during a rollout (``null``: no limit).
+
+    A call that overruns errors its rollout with a message naming the plugin, the call and
+    the deadline, and the worker that ran it is replaced; the run goes on. Outcomes do not
+    depend on deadlines, so they are not part of the arm's digest.
+
+    Attributes:
+        policy: ``reset``, ``act`` (a remote policy's first query may compile: be generous).
+        predictor: ``start``, ``predict``.
+        gate: ``check``.
+        env: ``reset``, ``step``, ``render`` and the env's other calls.
+    """
+
+    policy: float | None = Field(120.0, gt=0)
+    predictor: float | None = Field(120.0, gt=0)
+    gate: float | None = Field(30.0, gt=0)
+    env: float | None = Field(120.0, gt=0)
+
+
 class Arm(_Spec):
     """One benchmark arm: a policy configuration plus its routes and serving cadence.
 
@@ -87,6 +109,7 @@ class Arm(_Spec):
             arms that share a seed.
         routes: route per role.
         faults: auxiliary fault schedules to run for this arm besides the nine cells.
+        deadlines: how long each plugin call may take (a hung plugin errors its rollout).
         description: free text for reports.
     """
 
@@ -97,6 +120,7 @@ class Arm(_Spec):
     seed: int | None = None
     routes: Routes = Field(default_factory=Routes)
     faults: tuple[str, ...] = ()
+    deadlines: Deadlines = Field(default_factory=Deadlines)
     description: str = ""
 
     @field_validator("faults")
@@ -109,20 +133,8 @@ class Arm(_Spec):
     @property
     def digest(self) -> str:
         """A hash of everything that affects this arm's outcomes (checked on resume)."""
-        d = self.model_dump(mode="json", exclude={"description"})
+        d = self.model_dump(mode="json", exclude={"description", "deadlines"})
         return hashlib.blake2b(json.dumps(d, sort_keys=True).encode(), digest_size=8).hexdigest()
-
-
-def _describe(err: dict) -> str:
-    loc = ".".join(str(p) for p in err["loc"])
-    msg = err["msg"]
-    if err["type"] == "extra_forbidden":
-        msg = "unknown field"
-    elif err["type"] == "missing":
-        msg = "required field is missing"
-    elif msg.startswith("Value error, "):
-        msg = msg[len("Value error, "):]
-    return f"{loc}: {msg}" if loc else msg
 
 
 def parse_arms(data: Any, source: str = "<arms>") -> list[Arm]:
@@ -144,9 +156,7 @@ def parse_arms(data: Any, source: str = "<arms>") -> list[Arm]:
         try:
             arm = Arm.model_validate(raw)
         except ValidationError as e:
-            # A misspelt key is the usual root cause of a "missing" one: report it first.
-            errs = sorted(e.errors(), key=lambda x: x["type"] != "extra_forbidden")
-            raise ArmsError(f"{source}: {label}: {_describe(errs[0])}") from None
+            raise ArmsError(f"{source}: {label}: {validation_summary(e)}") from None
         if arm.name in seen:
             raise ArmsError(f"{source}: {label}: name is used by arm #{seen[arm.name] + 1} too")
         seen[arm.name] = i
@@ -162,9 +172,12 @@ def load_arms(path: str | Path) -> list[Arm]:
     """
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8")
     except OSError as e:
         raise ArmsError(f"cannot read arms file {str(p)!r}: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise ArmsError(f"{p}: not UTF-8 text (byte {e.start}: {e.reason}); save the arms file "
+                        "as UTF-8") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
@@ -197,12 +210,47 @@ def check_arms(arms: list[Arm], manager=None) -> None:
         try:
             model.model_validate(ref.config)
         except ValidationError as e:
-            err = e.errors()[0]
-            loc = ".".join(str(p) for p in err["loc"])
-            raise ArmsError(f"arm {arm.name!r}: {where}.config.{loc}: {err['msg']}") from None
+            raise ArmsError(f"arm {arm.name!r}: "
+                            f"{validation_summary(e, prefix=f'{where}.config.')}") from None
 
     for arm in arms:
-        check(arm, "policy", "policies", arm.policy)
-        for role, spec in arm.routes.items():
-            check(arm, f"routes.{role}.predictor", "predictors", spec.predictor)
-            check(arm, f"routes.{role}.gate", "gates", spec.gate)
+        for where, kind, ref in plugin_refs(arm):
+            check(arm, where, kind, ref)
+
+
+def plugin_refs(arm: Arm) -> list[tuple[str, str, PluginRef]]:
+    """(field, kind, ref) of every plugin an arm names, policy first."""
+    refs = [("policy", "policies", arm.policy)]
+    for role, spec in arm.routes.items():
+        refs += [(f"routes.{role}.predictor", "predictors", spec.predictor),
+                 (f"routes.{role}.gate", "gates", spec.gate)]
+    return refs
+
+
+def build_arms(arms: list[Arm], manager=None) -> None:
+    """Make every plugin of every arm once, then close it: a checkpoint that does not exist
+    or a server that does not answer fails here, before any rollout runs and before a store
+    records the arm's definition.
+
+    Raises:
+        ArmsError: naming the arm, the field and the plugin's own error.
+    """
+    from .plugins import PluginError, get_manager
+
+    m = manager or get_manager()
+    built: set[str] = set()
+    for arm in arms:
+        for where, kind, ref in plugin_refs(arm):
+            key = json.dumps([kind, ref.name, ref.config], sort_keys=True, default=str)
+            if key in built:
+                continue
+            built.add(key)
+            try:
+                obj = m.make(kind, ref.name, **ref.config)
+                close = getattr(obj, "close", None)
+                if callable(close):
+                    close()
+            except Exception as e:  # noqa: BLE001 — any failure to build is the arm's error
+                why = str(e) if isinstance(e, PluginError) else f"{type(e).__name__}: {e}"
+                raise ArmsError(f"arm {arm.name!r}: {where}: cannot make {ref.name!r}: "
+                                f"{why}") from None

@@ -190,7 +190,21 @@ class PluginManager:
         broken = "".join(f"\n  (plugin {f.plugin!r} from {f.distribution} failed to load: {f.error})"
                          for f in self.failures)
         raise PluginError(f"unknown {SINGULAR[kind]} {name!r}.{hint} Known {kind}: "
-                          f"{', '.join(known) or '(none)'}{broken}")
+                          f"{', '.join(known) or '(none)'}{self._switches()}{broken}")
+
+    def _switches(self) -> str:
+        """Why installed plugins may be missing: the environment variables that govern loading."""
+        if self.allowlist is not None:
+            installed = sorted({ep.name for ep in md.entry_points(group=GROUP)})
+            unknown = sorted(self.allowlist - set(installed))
+            allowed = ",".join(sorted(self.allowlist))
+            return (f" (MAIL_PLUGINS={allowed!r} loads only the plugins it names"
+                    + (f"; no installed plugin is named {', '.join(map(repr, unknown))}"
+                       if unknown else "")
+                    + f"; installed plugins: {', '.join(installed)})")
+        if not self.autoload:
+            return " (MAIL_DISABLE_PLUGIN_AUTOLOAD=1: only the core's own plugins load)"
+        return ""
 
     def make(self, kind: str, name: str, /, **config: Any) -> Any:
         entry = self.get(kind, name)
@@ -206,10 +220,57 @@ class PluginManager:
         return factory(cfg)
 
 
-def validation_summary(e: ValidationError) -> str:
-    """``field.path: message; …`` — how every config error in the SDK names its fields."""
-    return "; ".join(f"{'.'.join(map(str, err['loc'])) or '(root)'}: {err['msg']}"
-                     for err in e.errors())
+def validation_summary(e: ValidationError, prefix: str = "") -> str:
+    """``field.path: message; …`` — how every validation error in the SDK names its fields.
+
+    A misspelt field is the usual root cause of a "missing" one, so unknown fields come first.
+    ``prefix`` goes before each path (``"--"`` names command-line flags, ``"policy.config."``
+    a nested place).
+    """
+    def one(err: dict) -> str:
+        loc = ".".join(map(str, err["loc"]))
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown field"
+        elif err["type"] == "missing":
+            msg = "required field is missing"
+        elif msg.startswith("Value error, "):
+            msg = msg[len("Value error, "):]
+        if not err["type"].startswith(("extra_forbidden", "missing", "value_error")) and \
+                isinstance(err.get("input"), (str, int, float)):
+            msg += f" (got {err['input']!r})"
+        return f"{prefix}{loc}: {msg}" if loc or prefix else msg
+
+    errs = sorted(e.errors(), key=lambda x: x["type"] != "extra_forbidden")
+    return "; ".join(one(err) for err in errs)
+
+
+def load_config(path: str | os.PathLike) -> dict[str, Any]:
+    """A plugin's config from a YAML file (``--config``): a mapping, or empty.
+
+    Raises:
+        PluginError: naming the file and what is wrong with it.
+    """
+    import yaml
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = yaml.safe_load(f)
+    except OSError as e:
+        raise PluginError(f"cannot read config file {str(path)!r}: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise PluginError(f"config file {str(path)!r} is not UTF-8 text ({e.reason})") from None
+    except yaml.YAMLError as e:
+        where = getattr(e, "problem_mark", None)
+        at = f" (line {where.line + 1})" if where else ""
+        raise PluginError(f"config file {str(path)!r} is not valid YAML{at}: "
+                          f"{getattr(e, 'problem', None) or e}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise PluginError(f"config file {str(path)!r} must hold a mapping of config fields, "
+                          f"not a {type(data).__name__}")
+    return data
 
 
 def _norm(dist: str) -> str:

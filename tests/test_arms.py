@@ -63,6 +63,9 @@ def test_file_level_errors(tmp_path):
         load_arms(p)
     with pytest.raises(ArmsError, match="cannot read arms file"):
         load_arms(tmp_path / "missing.yaml")
+    p.write_bytes("arms:\n  - name: Caf\xe9\n".encode("latin-1"))  # not UTF-8
+    with pytest.raises(ArmsError, match=rf"^{p}: not UTF-8 text \(byte 19: invalid "):
+        load_arms(p)
 
 
 def test_faults_are_canonicalised_and_digest_tracks_outcome_relevant_fields():
@@ -111,7 +114,7 @@ def test_plugin_names_and_configs_are_checked(bare_manager):
     bad_cfg = parse_arms([arm(policy={"name": "ref", "config": {"treshold": 1}})])
     with pytest.raises(ArmsError) as e:
         check_arms(bad_cfg, bare_manager)
-    assert str(e.value) == "arm 'MINT': policy.config.treshold: Extra inputs are not permitted"
+    assert str(e.value) == "arm 'MINT': policy.config.treshold: unknown field"
     bad_pred = parse_arms([arm(policy={"name": "ref"},
                                routes={"all_vision": {"predictor": {"name": "flaw"},
                                                       "gate": {"name": "flow"}}})])

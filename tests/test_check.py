@@ -120,6 +120,24 @@ def test_cli_check_config_errors_name_the_field(tmp_path):
     assert "policy 'hold-still' (plugin 'thirdparty_fixture'): invalid config: horizn" in out.stdout
 
 
+@pytest.mark.parametrize("text, message", [
+    (None, "cannot read config file '{cfg}': No such file or directory"),
+    ("horizon: [\n", "config file '{cfg}' is not valid YAML (line 2)"),
+    ("- 8\n", "config file '{cfg}' must hold a mapping of config fields, not a list"),
+])
+def test_cli_check_and_serve_config_file_errors_are_one_line(tmp_path, text, message):
+    cfg = tmp_path / "c.yaml"
+    if text is not None:
+        cfg.write_text(text)
+    msg = message.format(cfg=cfg)
+    out = _mail("check", "policy", "hold-still", "--config", str(cfg))
+    assert out.returncode == 1 and out.stdout.startswith(f"FAIL config: {msg}")
+    assert len(out.stdout.splitlines()) == 1 and not out.stderr
+    out = _mail("serve", "hold-still", "--protocol", "openpi", "--port", "0", "--config", str(cfg))
+    assert out.returncode == 1 and out.stderr.startswith(f"mail serve: {msg}")
+    assert len(out.stderr.splitlines()) == 1 and not out.stdout
+
+
 def test_cli_plugins_lists_distributions_with_versions():
     out = _mail("plugins")
     assert out.returncode == 0, out.stdout + out.stderr

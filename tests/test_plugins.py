@@ -1,6 +1,7 @@
 """Plugin discovery and registries (DESIGN.md "Plugins"): a fresh manager per test."""
 
 import importlib.metadata as md
+import os
 import subprocess
 import sys
 import textwrap
@@ -37,7 +38,7 @@ def test_inline_plugin_registers_and_config_is_validated(bare_manager):
     obj = plugins.make_predictor("flowish", gain=2.5)
     assert isinstance(obj, Thing) and obj.config.gain == 2.5
     with pytest.raises(PluginError, match=r"predictor 'flowish' \(plugin 'inline'\): invalid "
-                                          r"config: gian: Extra inputs are not permitted"):
+                                          r"config: gian: unknown field"):
         plugins.make_predictor("flowish", gian=1.0)
     with pytest.raises(PluginError, match="gain: Input should be a valid number"):
         plugins.make_predictor("flowish", gain="fast")
@@ -137,6 +138,17 @@ def test_allowlist_and_autoload_switch(monkeypatch, tmp_path):
     monkeypatch.delenv("MAIL_DISABLE_PLUGIN_AUTOLOAD")
     monkeypatch.delenv("MAIL_PLUGINS")
     assert set(PluginManager.from_environ().registry("gates")) == {"p_one", "p_two"}
+
+
+def test_an_allowlist_that_hides_a_plugin_is_named_in_the_error():
+    out = subprocess.run([sys.executable, "-m", "mail_sdk.cli", "check", "policy", "hold-still"],
+                         capture_output=True, text=True, env={**os.environ,
+                                                              "MAIL_PLUGINS": "garbage"})
+    assert out.returncode == 1
+    assert "unknown policy 'hold-still'" in out.stdout
+    assert ("(MAIL_PLUGINS='garbage' loads only the plugins it names; no installed plugin is "
+            "named 'garbage'; installed plugins: ") in out.stdout
+    assert "thirdparty_fixture" in out.stdout  # where hold-still would come from
 
 
 def test_real_entry_point_discovery_of_installed_distributions(manager):

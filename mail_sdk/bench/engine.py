@@ -9,13 +9,20 @@ delivered observation goes through the Router (eq. 4, eq. 7) before the policy s
 
 Everything a rollout needs travels in a ``RolloutJob`` (pure data), so the same job gives
 the same result in this process, in a pool worker or on a Ray actor.
+
+Every plugin call (env, policy, predictor, gate) runs under its arm's deadline
+(``Arm.deadlines``, through ``Watch``): a call that hangs errors its rollout, naming the
+plugin, the call and the deadline, and never freezes the run.
 """
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import hashlib
 import json
+import signal
+import threading
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -24,7 +31,8 @@ from typing import Any
 import numpy as np
 from pydantic import Field
 
-from ..arms import Arm, PluginRef, RouteSpec
+from ..arms import Arm, Deadlines, PluginRef, RouteSpec
+from ..plugins import SINGULAR
 from ..protocols import Env, EnvSpec, Scene, TaskSpec
 from ..records import RolloutRecord
 from ..routing import Route, RouteRecord, Router, RoutingError
@@ -32,8 +40,8 @@ from ..types import (ActionChunk, CameraSpec, Condition, Frame, Observation, Pro
                      _Model)
 from .faults import Delivery, FaultSchedule, capture_steps, query_plan
 
-__all__ = ["RolloutJob", "RolloutResult", "Trace", "Worker", "run_rollout", "policy_seed",
-           "digest", "EngineError", "RolloutError"]
+__all__ = ["RolloutJob", "RolloutResult", "Trace", "Worker", "Watch", "run_rollout",
+           "policy_seed", "digest", "EngineError", "RolloutError", "DeadlineExceeded"]
 
 
 class EngineError(RuntimeError):
@@ -42,6 +50,94 @@ class EngineError(RuntimeError):
 
 class RolloutError(RuntimeError):
     """A rollout failed; the message starts with where (e.g. ``policy.act at query 3``)."""
+
+
+class DeadlineExceeded(BaseException):
+    """A plugin call overran its deadline. Not an ``Exception``: a plugin's own
+    ``except Exception`` must not swallow it."""
+
+
+class Watch:
+    """The deadline of every plugin call of the current rollout (``Arm.deadlines``).
+
+    This one enforces it in this process with SIGALRM, which interrupts the call with
+    ``DeadlineExceeded`` (main thread on POSIX only; elsewhere deadlines are not enforced).
+    The local pool's workers use a watch that tells the driver instead, and the driver kills
+    and replaces a worker whose call overran: that also ends a call stuck in C code.
+    """
+
+    in_process = True  # enforced here, with SIGALRM
+
+    def __init__(self):
+        self.deadlines = Deadlines()
+        self.arm = ""
+        self.where = ["setup"]  # where the rollout is (the engine keeps it current)
+        self._calls: list[tuple[float, str]] = []  # (expiry, description), innermost last
+        self._alarm = False
+
+    @contextlib.contextmanager
+    def rollout(self, arm: Arm):
+        """The scope of one rollout of ``arm``: its deadlines apply to the calls inside."""
+        self.deadlines, self.arm, self.where[0] = arm.deadlines, arm.name, "setup"
+        self._alarm = self.in_process and hasattr(signal, "setitimer") and \
+            threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGALRM, self._expired) if self._alarm else None
+        try:
+            yield
+        finally:
+            self._calls.clear()
+            self._set(None)
+            if self._alarm:
+                signal.signal(signal.SIGALRM, previous)
+                self._alarm = False
+
+    @contextlib.contextmanager
+    def call(self, kind: str, name: str, method: str):
+        """One call of plugin ``name`` of ``kind`` (a ``Deadlines`` field)."""
+        seconds = getattr(self.deadlines, kind)
+        expiry = None if seconds is None else time.monotonic() + seconds
+        if expiry is None or (self._calls and self._calls[-1][0] <= expiry):
+            yield  # no limit, or the enclosing call's earlier deadline governs
+            return
+        self._calls.append((expiry, (
+            f"{self.where[0]}: {kind} {name!r}: {method}() did not return within its deadline "
+            f"of {seconds:g} s (deadlines.{kind} of arm {self.arm!r})")))
+        self._set(self._calls[-1])
+        try:
+            yield
+        finally:
+            self._calls.pop()
+            self._set(self._calls[-1] if self._calls else None)
+
+    def _set(self, call: tuple[float, str] | None) -> None:
+        """Arm the timer for ``call`` (expiry, description), or disarm it."""
+        if self._alarm:
+            left = 0.0 if call is None else max(call[0] - time.monotonic(), 1e-4)
+            signal.setitimer(signal.ITIMER_REAL, left)
+
+    def _expired(self, signum, frame) -> None:  # noqa: ARG002
+        if self._calls:
+            raise DeadlineExceeded(self._calls[-1][1])
+
+
+class _Watched:
+    """A plugin whose every method call runs under the watch's deadline for its kind."""
+
+    __slots__ = ("_obj", "_kind", "_name", "_watch")
+
+    def __init__(self, obj: Any, kind: str, name: str, watch: Watch):
+        self._obj, self._kind, self._name, self._watch = obj, kind, name, watch
+
+    def __getattr__(self, attr: str) -> Any:
+        value = getattr(self._obj, attr)
+        if attr.startswith("_") or not callable(value):
+            return value
+        watch, kind, name = self._watch, self._kind, self._name
+
+        def call(*args, **kwargs):
+            with watch.call(kind, name, attr):
+                return value(*args, **kwargs)
+        return call
 
 
 def _describe(e: BaseException) -> str:
@@ -165,14 +261,19 @@ def _policy_cameras(policy_cams: tuple[CameraSpec, ...], env: EnvSpec) -> tuple[
     return tuple(out)
 
 
-def run_rollout(env: Env, policy, router: Router, job: RolloutJob) -> RolloutResult:
+def run_rollout(env: Env, policy, router: Router, job: RolloutJob,
+                where: list[str] | None = None) -> RolloutResult:
     """Run one episode of ``job`` on ``env`` with ``policy`` behind ``router``.
+
+    Args:
+        where: a one-item list the engine keeps set to where the rollout is (for messages).
 
     Raises:
         RolloutError: any failure, its message prefixed with where it happened (the Worker
             records it as an errored rollout, never as a task failure).
     """
-    where = ["setup"]
+    where = where if where is not None else ["setup"]
+    where[0] = "setup"
     try:
         return _rollout(env, policy, router, job, where)
     except Exception as e:  # noqa: BLE001
@@ -419,12 +520,14 @@ class Worker:
 
     Args:
         manager: the plugin manager (default: the process-wide one).
+        watch: enforces the arms' deadlines on plugin calls (default: in this process).
     """
 
-    def __init__(self, manager=None):
+    def __init__(self, manager=None, watch: Watch | None = None):
         from ..plugins import get_manager
 
         self.manager = manager or get_manager()
+        self.watch = watch or Watch()
         self._suites: dict[str, Any] = {}
         self._env_key: tuple[str, str] | None = None
         self._env: Env | None = None
@@ -442,7 +545,8 @@ class Worker:
             s = self._suites.get(suite)
             if s is None:
                 s = self._suites[suite] = self.manager.make("suites", suite)
-            self._env = s.make_env(task)
+            with self.watch.call("env", f"{suite}/{task}", "make_env"):
+                self._env = s.make_env(task)
             self._env_key = key
         return self._env
 
@@ -458,14 +562,17 @@ class Worker:
         key = (kind, ref.name, json.dumps(ref.config, sort_keys=True, default=str), slot)
         obj = self._plugins.get(key)
         if obj is None:
-            obj = self._plugins[key] = self.manager.make(kind, ref.name, **ref.config)
+            with self.watch.call(SINGULAR[kind], ref.name, "make"):
+                obj = self._plugins[key] = self.manager.make(kind, ref.name, **ref.config)
         return obj
 
     def _route(self, spec: RouteSpec | None, role: Role, slot: str) -> Route | None:
         if spec is None:
             return None
-        return Route(self._plugin("predictors", spec.predictor, (slot, role.value)),
-                     self._plugin("gates", spec.gate, (slot, role.value)), spec.label)
+        return Route(_Watched(self._plugin("predictors", spec.predictor, (slot, role.value)),
+                              "predictor", spec.predictor.name, self.watch),
+                     _Watched(self._plugin("gates", spec.gate, (slot, role.value)), "gate",
+                              spec.gate.name, self.watch), spec.label)
 
     def router(self, arm: Arm, cams: tuple[CameraSpec, ...], env: EnvSpec) -> Router:
         routes = {r: self._route(arm.routes.for_role(r), r, r.value) for r in Role}
@@ -474,26 +581,29 @@ class Worker:
                       {r: v for r, v in allv.items() if v})
 
     def run(self, job: RolloutJob) -> RolloutResult:
-        """Run ``job``; a plugin that raises or breaks its contract gives an errored result."""
+        """Run ``job``; a plugin that raises, hangs past its deadline or breaks its contract
+        gives an errored result."""
         t0 = time.perf_counter()
         stage = "making the env"
-        try:
-            env = self.env(job.suite, job.task.name)
-            stage = f"making policy {job.arm.policy.name!r}"
-            policy = self._plugin("policies", job.arm.policy)
-            stage = "making the routes"
-            cams = _policy_cameras(tuple(policy.spec.cameras), env.spec)
-            router = self.router(job.arm, cams, env.spec)
-            stage = "rollout"
-            return run_rollout(env, policy, router, job)
-        except Exception as e:  # noqa: BLE001 — recorded as errored, the run goes on
-            if isinstance(e, RolloutError):
+        with self.watch.rollout(job.arm):
+            try:
+                env = _Watched(self.env(job.suite, job.task.name), "env",
+                               f"{job.suite}/{job.task.name}", self.watch)
+                stage = f"making policy {job.arm.policy.name!r}"
+                policy = _Watched(self._plugin("policies", job.arm.policy), "policy",
+                                  job.arm.policy.name, self.watch)
+                stage = "making the routes"
+                cams = _policy_cameras(tuple(policy.spec.cameras), env.spec)
+                router = self.router(job.arm, cams, env.spec)
+                stage = "rollout"
+                return run_rollout(env, policy, router, job, self.watch.where)
+            except DeadlineExceeded as e:
                 msg = str(e)
-            else:
-                msg = f"{stage}: {_describe(e)}"
-            # A crashed plugin may hold a dead connection or a broken sim: rebuild next time.
+            except Exception as e:  # noqa: BLE001 — recorded as errored, the run goes on
+                msg = str(e) if isinstance(e, RolloutError) else f"{stage}: {_describe(e)}"
+            # A crashed or hung plugin may hold a dead connection or a broken sim: rebuild.
             self.close()
-            return _errored(job, msg, time.perf_counter() - t0)
+        return _errored(job, msg, time.perf_counter() - t0)
 
     def close(self) -> None:
         """Close every cached plugin that has ``close()`` and the env."""
@@ -502,7 +612,7 @@ class Worker:
             if callable(close):
                 try:
                     close()
-                except Exception:  # noqa: BLE001
+                except (Exception, DeadlineExceeded):  # noqa: BLE001
                     pass
         self._plugins.clear()
         try:

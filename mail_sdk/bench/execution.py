@@ -6,7 +6,11 @@ results back and the driver is the single writer.
 
 ``local`` starts its own worker processes (spawned, not forked: forking a process that holds
 a GL context or torch threads is unsafe). A worker that dies mid-rollout (segfault, OOM,
-``kill -9``) turns its rollout into an errored one and is replaced; the run goes on.
+``kill -9``) turns its rollout into an errored one and is replaced; the run goes on. So does
+a worker whose plugin call overruns its deadline (``Arm.deadlines``): each worker publishes
+its current call's deadline in shared memory and the driver kills it once that has passed.
+In this process (``--workers 0``) and on Ray actors the deadline interrupts the call instead
+(``engine.Watch``). Workers ignore SIGINT and SIGTERM: the driver decides when they stop.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import time
 from multiprocessing.connection import wait as mp_wait
 from typing import Protocol
 
-from .engine import RolloutJob, RolloutResult, Worker, _errored
+from .engine import RolloutJob, RolloutResult, Watch, Worker, _errored
 
 __all__ = ["Executor", "SerialExecutor", "LocalPoolExecutor", "RayExecutor", "make_executor"]
 
@@ -78,10 +82,30 @@ def _threads_per_worker(n: int) -> str:
     return str(max(1, (os.cpu_count() or 1) // max(1, n)))
 
 
-def _pool_main(conn, parent_pid: int, threads: str) -> None:
+class _SharedWatch(Watch):
+    """Publishes the current call's deadline and description to the driver (which kills and
+    replaces this worker once the deadline has passed) instead of enforcing it here."""
+
+    in_process = False
+
+    def __init__(self, expiry, description):
+        super().__init__()
+        self._expiry, self._description = expiry, description
+
+    def _set(self, call: tuple[float, str] | None) -> None:
+        if call is None:
+            self._expiry.value = 0.0
+            return
+        self._description.value = call[1].encode()[: len(self._description) - 1]
+        self._expiry.value = call[0]
+
+
+def _pool_main(conn, parent_pid: int, threads: str, expiry, description) -> None:
     """Entry point of a local pool worker process."""
-    # Ctrl-C goes to the whole process group; the driver decides, workers just stop with it.
+    # Ctrl-C goes to the whole process group, SIGTERM may too (Slurm): the driver decides,
+    # and a worker killed by it must not turn its rollout into an errored one.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ.setdefault(var, threads)
 
@@ -92,7 +116,7 @@ def _pool_main(conn, parent_pid: int, threads: str) -> None:
                 os._exit(1)
 
     threading.Thread(target=watchdog, daemon=True).start()
-    worker = Worker()
+    worker = Worker(watch=_SharedWatch(expiry, description))
     try:
         while True:
             try:
@@ -112,13 +136,25 @@ def _pool_main(conn, parent_pid: int, threads: str) -> None:
 class _Proc:
     def __init__(self, ctx, threads: str):
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_pool_main, args=(child, os.getpid(), threads),
+        # The deadline (time.monotonic) of the worker's current plugin call, 0 when none,
+        # and what that call is: written by the worker, read by the driver.
+        self.expiry = ctx.Value("d", 0.0, lock=False)
+        self.description = ctx.Array("c", 1024, lock=False)
+        self.proc = ctx.Process(target=_pool_main, args=(child, os.getpid(), threads,
+                                                         self.expiry, self.description),
                                 daemon=True)
         self.proc.start()
         child.close()
         self.job: RolloutJob | None = None
         self.task: tuple[str, str] | None = None
         self.started = time.perf_counter()
+
+    def overrun(self) -> str | None:
+        """The description of the plugin call that has overrun its deadline, if one has."""
+        expiry = self.expiry.value
+        if expiry and time.monotonic() > expiry:
+            return self.description.value.decode(errors="replace")
+        return None
 
 
 class LocalPoolExecutor:
@@ -143,7 +179,7 @@ class LocalPoolExecutor:
 
     def submit(self, worker: int, job: RolloutJob) -> None:
         p = self._procs[worker]
-        p.job, p.task = job, (job.suite, job.task.name)
+        p.job, p.task, p.started = job, (job.suite, job.task.name), time.perf_counter()
         p.conn.send(job)
 
     def wait(self, timeout: float):
@@ -178,8 +214,21 @@ class LocalPoolExecutor:
                         "guard)")
                 out.append((job, _errored(job, f"worker process died (exit code {code}) "
                                                "while running this rollout", 0.0)))
-                self._procs[self._procs.index(p)] = _Proc(self._ctx, self._threads)
+                self._replace(p)
+        for p in busy:  # a plugin call past its deadline: the rollout errors, the worker goes
+            overrun = p.overrun() if id(p) not in seen else None
+            if overrun:
+                p.proc.kill()
+                p.proc.join(5)
+                out.append((p.job, _errored(p.job, f"{overrun}; the worker process was killed "
+                                                   "and replaced",
+                                            time.perf_counter() - p.started)))
+                self._replace(p)
         return out
+
+    def _replace(self, p: _Proc) -> None:
+        p.conn.close()
+        self._procs[self._procs.index(p)] = _Proc(self._ctx, self._threads)
 
     def shutdown(self) -> None:
         for p in self._procs:
@@ -191,7 +240,7 @@ class LocalPoolExecutor:
         deadline = time.time() + 5
         for p in self._procs:
             if p.job is not None:  # mid-rollout (Ctrl-C): its result is not wanted
-                p.proc.terminate()
+                p.proc.kill()
             p.proc.join(max(0.0, deadline - time.time()))
             if p.proc.is_alive():
                 p.proc.kill()

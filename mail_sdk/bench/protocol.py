@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
-from ..arms import Arm
+from ..arms import Arm, build_arms
 from ..types import CELLS, Cell, Condition, _Model
 from .audit import audit_prefix
 from .engine import RolloutJob, RolloutResult, Trace, policy_seed
@@ -64,6 +64,16 @@ class BenchConfig(_Model):
     workers: int | None = Field(None, ge=0)
     address: str | None = None
     retry_errored: bool = False
+
+    @field_validator("cells")
+    @classmethod
+    def _official(cls, v: tuple[Cell, ...]) -> tuple[Cell, ...]:
+        odd = [c.name for c in v if c not in CELLS]
+        if odd:  # a report scores the nine cells only: another onset would poison the store
+            raise ValueError(f"not an official cell: {', '.join(odd)}; the cells are "
+                             f"{', '.join(c.name for c in CELLS)} (another onset is an auxiliary "
+                             "--faults schedule, e.g. 'missing:wrist@0.31')")
+        return v
 
 
 @dataclass
@@ -276,6 +286,7 @@ def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
     for text in config.faults:
         FaultSchedule.parse(text)
     units, info, hashes = plan_units(arms, suite, config)
+    build_arms(list(arms), m)  # a plugin that cannot be made fails before the store is touched
     run_id = store.begin_run(
         suite=config.suite, suite_info=info, scene_hashes=hashes, arms=arms,
         config=config.model_dump(mode="json"), plugins=m.versions(),
@@ -288,8 +299,7 @@ def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
     expected = 0
     for u in units:
         by_unit[(u.arm.name, u.task.name, u.scene.index)] = u
-        hkey = (u.arm.name, u.task.name, u.scene.index, "H", None, u.seed, "")
-        status = done.get(hkey)
+        status = done.get(_healthy_job(u, config.suite).key)
         per = n_faults + len(u.arm.faults)
         if status is None or (status == "errored" and config.retry_errored):
             ready.append(_healthy_job(u, config.suite))

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import yaml
-
 from .. import check as C
-from ..plugins import PluginError, get_manager
+from ..plugins import PluginError, get_manager, load_config
 
 KIND = {"policy": ("policies", C.POLICY_CHECKS),
         "predictor": ("predictors", [C.check_predictor_contract]),
@@ -22,10 +20,11 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     kind, checks = KIND[args.kind]
-    config = {}
-    if args.config:
-        with open(args.config) as f:
-            config = yaml.safe_load(f) or {}
+    try:
+        config = load_config(args.config) if args.config else {}
+    except PluginError as e:
+        print(f"FAIL config: {e}")
+        return 1
     try:
         obj = get_manager().make(kind, args.name, **config)
     except PluginError as e:

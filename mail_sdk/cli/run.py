@@ -2,13 +2,15 @@
 
 Re-running the same command continues where the last one stopped. Exit status: 0 clean,
 1 invalid input, 3 a pre-onset audit divergence was recorded, 4 errored rollouts,
-130 interrupted (the store stays resumable).
+130 interrupted by Ctrl-C, 143 by SIGTERM (timeout, Slurm, docker stop): either way the
+summary is printed and the store stays resumable.
 """
 
 from __future__ import annotations
 
 import json
 import shlex
+import signal
 import sys
 from pathlib import Path
 
@@ -50,12 +52,44 @@ def _cells(text: str):
     return tuple(Cell.parse(c.strip()) for c in text.split(",") if c.strip())
 
 
+class _Terminated:
+    """While installed, SIGTERM ends the run as Ctrl-C does (once; later ones are ignored
+    while the run winds down and writes its summary)."""
+
+    def __init__(self):
+        self.received = False
+
+    def __enter__(self):
+        self._previous = signal.signal(signal.SIGTERM, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        signal.signal(signal.SIGTERM, self._previous)
+
+    def _handle(self, signum, frame):  # noqa: ARG002
+        if not self.received:
+            self.received = True
+            raise KeyboardInterrupt
+
+
 def run(args) -> int:
+    with _Terminated() as term:
+        try:
+            code = _run(args)
+        except KeyboardInterrupt:  # before the run got going: nothing ran, nothing stored
+            print("interrupted before the run started", file=sys.stderr)
+            code = 130
+        return 128 + signal.SIGTERM if term.received and code == 130 else code
+
+
+def _run(args) -> int:
+    from pydantic import ValidationError
+
     from ..arms import ArmsError, check_arms, load_arms
     from ..bench.faults import FaultError, FaultSchedule
     from ..bench.protocol import BenchConfig, BenchError, run_bench
     from ..bench.store import ResultsStore, StoreError
-    from ..plugins import PluginError, get_manager
+    from ..plugins import PluginError, get_manager, validation_summary
 
     try:
         arms = load_arms(args.arms_file)
@@ -78,6 +112,9 @@ def run(args) -> int:
             summary = run_bench(arms, store, config, manager=get_manager(),
                                 progress=not args.no_progress and sys.stderr.isatty(),
                                 command=shlex.join(sys.argv))
+    except ValidationError as e:  # of the options: name the flags
+        print(f"error: {validation_summary(e, prefix='--')}", file=sys.stderr)
+        return 1
     except (ArmsError, FaultError, BenchError, StoreError, PluginError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -16,7 +16,7 @@ import threading
 
 import yaml
 
-from ..plugins import PluginError, get_manager
+from ..plugins import PluginError, get_manager, load_config
 
 
 def add_parser(sub) -> None:
@@ -50,10 +50,11 @@ def _options(pairs: list[str]) -> dict:
 def run(args) -> int:
     from ..serving import serve
 
-    config = {}
-    if args.config:
-        with open(args.config) as f:
-            config = yaml.safe_load(f) or {}
+    try:
+        config = load_config(args.config) if args.config else {}
+    except PluginError as e:
+        print(f"mail serve: {e}", file=sys.stderr)
+        return 1
     options = _options(args.option)
     if args.port is not None:
         options["port"] = args.port

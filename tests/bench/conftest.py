@@ -1,6 +1,8 @@
 """Shared pieces of the bench tests: the toy suite (mail_thirdparty_fixture.toybench, a real
 installed plugin) and a job builder."""
 
+import sqlite3
+
 import numpy as np
 import pytest
 
@@ -54,6 +56,19 @@ def toy(manager):
     return manager
 
 
+def committed(store) -> int:
+    """Rollouts committed so far, read without disturbing a live writer (WAL)."""
+    if not store.exists():
+        return 0
+    db = sqlite3.connect(f"file:{store}?mode=ro", uri=True, timeout=5)
+    try:
+        return db.execute("SELECT count(*) FROM rollouts").fetchone()[0]
+    except sqlite3.OperationalError:  # the schema is not there yet
+        return 0
+    finally:
+        db.close()
+
+
 def same(a, b):
     return np.array_equal(np.asarray(a), np.asarray(b))
 
@@ -64,4 +79,5 @@ def kit():
     import types
 
     return types.SimpleNamespace(arm=toy_arm, job=toy_job, outcome=outcome,
-                                 strip=strip_timings, suite=SUITE, same=same)
+                                 strip=strip_timings, suite=SUITE, same=same,
+                                 committed=committed)

@@ -4,7 +4,6 @@ Ray backend against the local pool."""
 import os
 import random
 import signal
-import sqlite3
 import subprocess
 import sys
 import time
@@ -62,19 +61,6 @@ def test_cli_run_end_to_end_and_resume(toy, tmp_path, capsys):
     assert "(0 rollouts run this time" in capsys.readouterr().out
 
 
-def _count(store) -> int:
-    """Rollouts committed so far, read without disturbing the writer (WAL)."""
-    if not store.exists():
-        return 0
-    db = sqlite3.connect(f"file:{store}?mode=ro", uri=True, timeout=5)
-    try:
-        return db.execute("SELECT count(*) FROM rollouts").fetchone()[0]
-    except sqlite3.OperationalError:  # the schema is not there yet
-        return 0
-    finally:
-        db.close()
-
-
 def _run_cli(arms, store):
     return subprocess.Popen(
         [sys.executable, "-m", "mail_sdk.cli", "run", str(arms), "--suite", "toy-slow",
@@ -97,14 +83,14 @@ def test_kill_minus_nine_at_random_moments_then_resume(toy, kit, tmp_path):
     kills, mid_run, counts = 0, 0, [0]
     while kills < 10:
         proc = _run_cli(p, store)
-        t0, before = time.time(), _count(store)
+        t0, before = time.time(), kit.committed(store)
         # Two kills at a random time (mostly during start-up), the others once a random
         # number of new rollouts is committed, plus a random few ms: mid-rollout, mid-write.
         deadline = t0 + rng.uniform(0.1, 1.5) if kills < 2 else None
         target = before + rng.randint(1, 6)
         while proc.poll() is None:
             if (deadline and time.time() > deadline) or (not deadline and
-                                                         _count(store) >= target):
+                                                         kit.committed(store) >= target):
                 break
             time.sleep(0.01)
         finished = proc.poll() is not None

@@ -242,15 +242,14 @@ def test_a_server_dying_mid_run_errors_its_rollouts_not_the_run(toy, kit, tmp_pa
     port = srv.getsockname()[1]
     served = []
 
-    def serve():
-        conn, _ = srv.accept()
-        with conn, conn.makefile("rwb") as f:
-            for _ in range(10):  # answers ten queries, then the server process "dies"
-                if not f.readline():
-                    return
-                f.write(b"ok\n")
-                f.flush()
-                served.append(1)
+    def serve():  # answers ten queries, then the server process "dies"
+        while len(served) < 10:  # the run makes the policy once up front: a first client
+            conn, _ = srv.accept()
+            with conn, conn.makefile("rwb") as f:
+                while len(served) < 10 and f.readline():
+                    f.write(b"ok\n")
+                    f.flush()
+                    served.append(1)
         srv.close()
 
     th = threading.Thread(target=serve, daemon=True)

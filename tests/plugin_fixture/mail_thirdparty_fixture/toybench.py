@@ -295,6 +295,32 @@ class ToyExpert(ToyServo):
         return self.env.privileged()["cube_pos"]
 
 
+class ToyStall(ToyServo):
+    """``toy-servo`` that hangs (sleeps for an hour) in ``reset`` or in ``act`` from query
+    ``at_query`` on, or cannot be made at all (``broken``): the hung or broken plugin."""
+
+    class Config(ToyServo.Config):
+        stall_in: str = "act"
+        at_query: int = 2
+        broken: bool = False
+
+    def __init__(self, config: "ToyStall.Config | None" = None):
+        config = config or self.Config()
+        if config.broken:
+            raise FileNotFoundError("checkpoint 'nope' not found")
+        super().__init__(config)
+
+    def reset(self, seed: int, instruction: str) -> None:
+        if self.config.stall_in == "reset":
+            time.sleep(3600)
+        super().reset(seed, instruction)
+
+    def act(self, obs) -> ActionChunk:
+        if self.config.stall_in == "act" and obs.query >= self.config.at_query:
+            time.sleep(3600)
+        return super().act(obs)
+
+
 # -- a route -----------------------------------------------------------------------------
 
 class ToyHold:
@@ -334,6 +360,14 @@ class ToyHold:
             "motion": float(np.linalg.norm(self.motion))}, generations=self.generations)
 
 
+class ToyStallHold(ToyHold):
+    """``toy-hold`` whose ``predict`` hangs (sleeps for an hour): the hung predictor."""
+
+    def predict(self, observation, executed) -> Prediction:
+        time.sleep(3600)
+        return super().predict(observation, executed)
+
+
 class ToyAge:
     """Accepts while the route is younger than ``max_age`` steps and has moved < ``max_motion``."""
 
@@ -368,12 +402,16 @@ def register_policies(register):
              description="toy vision policy (wrist precise, third-person coarse)")
     register("toy-expert", "mail_thirdparty_fixture.toybench:ToyExpert",
              description="toy scripted expert (PRIVILEGED: reads simulator state)")
+    register("toy-stall", "mail_thirdparty_fixture.toybench:ToyStall",
+             description="toy-servo that hangs in reset or act, or cannot be made (tests)")
 
 
 @hookimpl
 def register_predictors(register):
     register("toy-hold", "mail_thirdparty_fixture.toybench:ToyHold",
              description="toy route: last real frame, wrist shifted by executed motion")
+    register("toy-stall-hold", "mail_thirdparty_fixture.toybench:ToyStallHold",
+             description="toy-hold whose predict hangs (tests)")
 
 
 @hookimpl
