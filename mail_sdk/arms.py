@@ -33,7 +33,7 @@ from .plugins import validation_summary
 from .types import Role
 
 __all__ = ["ArmsError", "PluginRef", "RouteSpec", "Routes", "Deadlines", "Arm", "load_arms",
-           "parse_arms", "check_arms", "build_arms"]
+           "parse_arms", "check_arms", "plugin_refs"]
 
 
 class ArmsError(ValueError):
@@ -225,32 +225,3 @@ def plugin_refs(arm: Arm) -> list[tuple[str, str, PluginRef]]:
         refs += [(f"routes.{role}.predictor", "predictors", spec.predictor),
                  (f"routes.{role}.gate", "gates", spec.gate)]
     return refs
-
-
-def build_arms(arms: list[Arm], manager=None) -> None:
-    """Make every plugin of every arm once, then close it: a checkpoint that does not exist
-    or a server that does not answer fails here, before any rollout runs and before a store
-    records the arm's definition.
-
-    Raises:
-        ArmsError: naming the arm, the field and the plugin's own error.
-    """
-    from .plugins import PluginError, get_manager
-
-    m = manager or get_manager()
-    built: set[str] = set()
-    for arm in arms:
-        for where, kind, ref in plugin_refs(arm):
-            key = json.dumps([kind, ref.name, ref.config], sort_keys=True, default=str)
-            if key in built:
-                continue
-            built.add(key)
-            try:
-                obj = m.make(kind, ref.name, **ref.config)
-                close = getattr(obj, "close", None)
-                if callable(close):
-                    close()
-            except Exception as e:  # noqa: BLE001 — any failure to build is the arm's error
-                why = str(e) if isinstance(e, PluginError) else f"{type(e).__name__}: {e}"
-                raise ArmsError(f"arm {arm.name!r}: {where}: cannot make {ref.name!r}: "
-                                f"{why}") from None

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from pydantic import Field
 
-from ..arms import Arm, Deadlines, PluginRef, RouteSpec
+from ..arms import Arm, ArmsError, Deadlines, PluginRef, RouteSpec, plugin_refs
 from ..plugins import SINGULAR
 from ..protocols import Env, EnvSpec, Scene, TaskSpec
 from ..records import RolloutRecord
@@ -579,6 +579,25 @@ class Worker:
         allv = {r: self._route(arm.routes.all_vision, r, "all_vision") for r in Role}
         return Router(cams, env, {r: v for r, v in routes.items() if v},
                       {r: v for r, v in allv.items() if v})
+
+    def build(self, arm: Arm) -> None:
+        """Make every plugin of ``arm`` (under its deadlines): a checkpoint that does not exist
+        or a server that does not answer fails here, before any rollout runs.
+
+        Raises:
+            ArmsError: naming the arm, the field and the plugin's own error.
+        """
+        from ..plugins import PluginError
+
+        with self.watch.rollout(arm):
+            for where, kind, ref in plugin_refs(arm):
+                try:
+                    self._plugin(kind, ref)
+                except (Exception, DeadlineExceeded) as e:  # noqa: BLE001 — the arm's error
+                    why = str(e) if isinstance(e, (PluginError, DeadlineExceeded)) \
+                        else f"{type(e).__name__}: {e}"
+                    raise ArmsError(f"arm {arm.name!r}: {where}: cannot make {ref.name!r}: "
+                                    f"{why}") from None
 
     def run(self, job: RolloutJob) -> RolloutResult:
         """Run ``job``; a plugin that raises, hangs past its deadline or breaks its contract

@@ -23,10 +23,10 @@ from typing import Callable, Sequence
 
 from pydantic import Field, field_validator
 
-from ..arms import Arm, build_arms
+from ..arms import Arm
 from ..types import CELLS, Cell, Condition, _Model
 from .audit import audit_prefix
-from .engine import RolloutJob, RolloutResult, Trace, policy_seed
+from .engine import RolloutJob, RolloutResult, Trace, Worker, policy_seed
 from .execution import Executor, make_executor
 from .faults import FaultSchedule
 from .store import ResultsStore
@@ -194,6 +194,17 @@ def plan_units(arms: Sequence[Arm], suite, config: BenchConfig) -> tuple[list[_U
     return units, info, hashes
 
 
+def _build(arms: Sequence[Arm], manager) -> None:
+    """Make every plugin of every arm once, here: one that cannot be made (a checkpoint that
+    does not exist) fails before the store records the arm's definition."""
+    probe = Worker(manager)
+    try:
+        for arm in arms:
+            probe.build(arm)
+    finally:
+        probe.close()
+
+
 def _fault_jobs(u: _Unit, config: BenchConfig, suite: str) -> list[RolloutJob]:
     rec = u.healthy[0]
     jobs = [RolloutJob(arm=u.arm, suite=suite, task=u.task, scene=u.scene,
@@ -286,7 +297,7 @@ def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
     for text in config.faults:
         FaultSchedule.parse(text)
     units, info, hashes = plan_units(arms, suite, config)
-    build_arms(list(arms), m)  # a plugin that cannot be made fails before the store is touched
+    _build(arms, m)
     run_id = store.begin_run(
         suite=config.suite, suite_info=info, scene_hashes=hashes, arms=arms,
         config=config.model_dump(mode="json"), plugins=m.versions(),

@@ -227,6 +227,22 @@ def test_an_arm_whose_policy_cannot_be_made_fails_before_the_run(toy, tmp_path, 
     assert not store.exists()  # no store is tied to the wrong definition
 
 
+def test_a_policy_that_hangs_when_made_fails_the_run_at_its_deadline(toy, tmp_path, capsys):
+    p = arms_file(tmp_path, SERVO + """  - name: slow
+    policy: {name: toy-stall, config: {stall_in: make}}
+    deadlines: {policy: 0.5}
+""")
+    store = tmp_path / "s.sqlite"
+    t0 = time.monotonic()
+    assert main(["run", str(p), "--suite", "toy", "--scenes", "1", "--workers", "2",
+                 "--store", str(store)]) == 1
+    assert time.monotonic() - t0 < 10
+    assert one_line(capsys.readouterr().err) == (
+        "error: arm 'slow': policy: cannot make 'toy-stall': setup: policy 'toy-stall': make() "
+        "did not return within its deadline of 0.5 s (deadlines.policy of arm 'slow')")
+    assert not store.exists()
+
+
 def test_an_onset_with_more_than_six_decimals_is_not_rerun_on_resume(toy, tmp_path, capsys):
     p = arms_file(tmp_path, SERVO)
     args = ["run", str(p), "--suite", "toy", "--tasks", "reach", "--scenes", "1", "--cells",

@@ -296,8 +296,9 @@ class ToyExpert(ToyServo):
 
 
 class ToyStall(ToyServo):
-    """``toy-servo`` that hangs (sleeps for an hour) in ``reset`` or in ``act`` from query
-    ``at_query`` on, or cannot be made at all (``broken``): the hung or broken plugin."""
+    """``toy-servo`` that hangs (sleeps for an hour) when made, in ``reset``, or in ``act`` from
+    query ``at_query`` on (``stall_in``: make, reset, act), or cannot be made at all
+    (``broken``): the hung or broken plugin."""
 
     class Config(ToyServo.Config):
         stall_in: str = "act"
@@ -308,6 +309,8 @@ class ToyStall(ToyServo):
         config = config or self.Config()
         if config.broken:
             raise FileNotFoundError("checkpoint 'nope' not found")
+        if config.stall_in == "make":
+            time.sleep(3600)
         super().__init__(config)
 
     def reset(self, seed: int, instruction: str) -> None:
