@@ -121,7 +121,7 @@ def test_mail_check_rejects_a_misspelt_config_field(tmp_path):
     r = mail("check", "policy", "cube-servo", "--config", str(cfg))
     assert r.returncode == 1
     assert ("FAIL make: policy 'cube-servo' (plugin 'example_adapter'): invalid config: noize: "
-            "Extra inputs are not permitted") in r.stdout
+            "unknown field") in r.stdout
 
 
 def test_remote_adapter_reports_a_refused_request(service):

@@ -184,7 +184,7 @@ def test_registered_and_configurable_through_the_registry(manager):
     assert isinstance(make_gate("world-model"), WorldModelGate)
     with pytest.raises(PluginError, match="gate 'flow'.*min_tenancy: Input should be greater"):
         make_gate("flow", min_tenancy=-1)
-    with pytest.raises(PluginError, match="gate 'flow'.*tenancy: Extra inputs are not permitted"):
+    with pytest.raises(PluginError, match="gate 'flow'.*tenancy: unknown field"):
         make_gate("flow", tenancy=3)
 
 

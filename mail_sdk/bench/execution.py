@@ -22,6 +22,7 @@ import signal
 import tempfile
 import threading
 import time
+from multiprocessing import resource_tracker
 from multiprocessing.connection import wait as mp_wait
 from typing import Protocol
 
@@ -78,6 +79,9 @@ class SerialExecutor:
         self.worker.close()
 
 
+_STOP = {signal.SIGINT, signal.SIGTERM}  # the driver's to act on, never a worker's
+
+
 def _threads_per_worker(n: int) -> str:
     return str(max(1, (os.cpu_count() or 1) // max(1, n)))
 
@@ -106,6 +110,7 @@ def _pool_main(conn, parent_pid: int, threads: str, expiry, description) -> None
     # and a worker killed by it must not turn its rollout into an errored one.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP)  # blocked since birth (see _Proc)
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ.setdefault(var, threads)
 
@@ -143,7 +148,15 @@ class _Proc:
         self.proc = ctx.Process(target=_pool_main, args=(child, os.getpid(), threads,
                                                          self.expiry, self.description),
                                 daemon=True)
-        self.proc.start()
+        # Born with SIGINT/SIGTERM blocked (the mask survives fork and exec), so a Ctrl-C while
+        # the worker still imports cannot kill it; in this process they just wait. The
+        # resource tracker unblocks both when it starts: start it first.
+        resource_tracker.ensure_running()
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP)
+        try:
+            self.proc.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         child.close()
         self.job: RolloutJob | None = None
         self.task: tuple[str, str] | None = None

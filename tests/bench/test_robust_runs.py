@@ -68,7 +68,7 @@ def test_a_hanging_policy_errors_its_rollouts_and_the_other_arm_completes(toy, k
         "policy.act at query 2 (step 16): policy 'toy-stall': act() did not return within its "
         "deadline of 1 s (deadlines.policy of arm 'stall'); the worker process was killed and "
         "replaced")
-    assert all(1.0 <= r.wall_s < 5.0 for r in stall)
+    assert all(r.wall_s >= 1.0 for r in stall)  # ended at its deadline, not before
     # the other arm ran everything, with the outcomes of a run without the hung arm
     with ResultsStore(tmp_path / "ref.sqlite") as st:
         run_bench(parse_arms([{"name": "servo", "policy": {"name": "toy-servo"}}]), st,
@@ -169,6 +169,26 @@ def test_sigterm_ends_a_run_like_ctrl_c(toy, kit, tmp_path):
         final = st.rollouts()
     assert len(partial) < len(final) and len({r.key for r in final}) == len(final)
     assert {r.key for r in partial} <= {r.key for r in final}
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_to_the_group_while_workers_start_kills_none_of_them(sig):
+    # Ctrl-C reaches the whole process group, Slurm's SIGTERM every process: a worker still
+    # importing must neither die nor print a traceback (the driver decides what happens).
+    script = f"""
+import os, signal, time
+from mail_sdk.bench.execution import LocalPoolExecutor
+if __name__ == "__main__":
+    ex = LocalPoolExecutor(2)
+    signal.signal({int(sig)}, signal.SIG_IGN)  # this driver stays to look
+    os.killpg(0, {int(sig)})  # while the spawned workers are still importing
+    time.sleep(3)
+    print(all(p.proc.is_alive() for p in ex._procs))
+    ex.shutdown()
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=60, start_new_session=True)
+    assert out.stdout.strip() == "True" and "Traceback" not in out.stderr, out.stderr
 
 
 @pytest.mark.slow

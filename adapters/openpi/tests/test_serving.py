@@ -91,7 +91,7 @@ def test_serve_unknown_protocol_and_bad_option():
     with pytest.raises(PluginError, match="unknown protocol 'grot'. Did you mean 'groot'?"):
         serve(ProbePolicy(), "grot")
     with pytest.raises(PluginError, match=r"protocol 'openpi' .*invalid options: api_kye: "
-                                          "Extra inputs are not permitted"):
+                                          "unknown field"):
         serve(ProbePolicy(), "openpi", api_kye="x")
 
 
