@@ -51,8 +51,7 @@ STALL = """  - name: stall
 """
 
 
-def test_a_hanging_policy_errors_its_rollouts_and_the_other_arm_completes(toy, kit, tmp_path,
-                                                                        capsys):
+def test_a_hanging_policy_errors_its_rollouts_and_the_other_arm_completes(toy, tmp_path, capsys):
     p = arms_file(tmp_path, STALL + SERVO)
     store = tmp_path / "s.sqlite"
     t0 = time.monotonic()
