@@ -21,13 +21,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from ..arms import Arm
 from ..errors import MailError
 from ..types import CELLS, Cell, Condition, FrozenModel
 from .audit import audit_prefix
-from .engine import RolloutJob, RolloutResult, Trace, policy_seed
+from .engine import RolloutJob, RolloutResult, Trace, Worker, policy_seed
 from .execution import Executor, make_executor
 from .faults import FaultSchedule
 from .store import ResultsStore
@@ -65,6 +65,16 @@ class BenchConfig(FrozenModel):
     workers: int | None = Field(None, ge=0)
     address: str | None = None
     retry_errored: bool = False
+
+    @field_validator("cells")
+    @classmethod
+    def _official(cls, v: tuple[Cell, ...]) -> tuple[Cell, ...]:
+        odd = [c.name for c in v if c not in CELLS]
+        if odd:  # a report scores the nine cells only: another onset would poison the store
+            raise ValueError(f"not an official cell: {', '.join(odd)}; the cells are "
+                             f"{', '.join(c.name for c in CELLS)} (another onset is an auxiliary "
+                             "--faults schedule, e.g. 'missing:wrist@0.31')")
+        return v
 
 
 @dataclass
@@ -185,6 +195,17 @@ def plan_units(arms: Sequence[Arm], suite, config: BenchConfig) -> tuple[list[_U
     return units, info, hashes
 
 
+def _build(arms: Sequence[Arm], manager) -> None:
+    """Make every plugin of every arm once, here: one that cannot be made (a checkpoint that
+    does not exist) fails before the store records the arm's definition."""
+    probe = Worker(manager)
+    try:
+        for arm in arms:
+            probe.build(arm)
+    finally:
+        probe.close()
+
+
 def _fault_jobs(u: _Unit, config: BenchConfig, suite: str) -> list[RolloutJob]:
     rec = u.healthy[0]
     jobs = [RolloutJob(arm=u.arm, suite=suite, task=u.task, scene=u.scene,
@@ -277,6 +298,7 @@ def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
     for text in config.faults:
         FaultSchedule.parse(text)
     units, info, hashes = plan_units(arms, suite, config)
+    _build(arms, m)
     run_id = store.begin_run(
         suite=config.suite, suite_info=info, scene_hashes=hashes, arms=arms,
         config=config.model_dump(mode="json"), plugins=m.versions(),
@@ -289,8 +311,7 @@ def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
     expected = 0
     for u in units:
         by_unit[(u.arm.name, u.task.name, u.scene.index)] = u
-        hkey = (u.arm.name, u.task.name, u.scene.index, "H", None, u.seed, "")
-        status = done.get(hkey)
+        status = done.get(_healthy_job(u, config.suite).key)
         per = n_faults + len(u.arm.faults)
         if status is None or (status == "errored" and config.retry_errored):
             ready.append(_healthy_job(u, config.suite))

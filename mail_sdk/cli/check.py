@@ -6,10 +6,8 @@ plugin that raises inside a check are findings too.
 
 from __future__ import annotations
 
-import yaml
-
 from .. import check as C
-from ..plugins import PluginError, get_manager
+from ..plugins import PluginError, get_manager, load_config
 
 KIND = {"policy": ("policies", C.POLICY_CHECKS),
         "predictor": ("predictors", [C.check_predictor_contract]),
@@ -52,14 +50,15 @@ def _env_checks(env, suite, task: str, label: str) -> bool:
 
 def run(args) -> int:
     kind, checks = KIND[args.kind]
-    config = {}
-    if args.config:
-        with open(args.config) as f:
-            config = yaml.safe_load(f) or {}
     if args.kind == "env" and (not args.suite or not args.task or len(args.task) != 1):
         print("FAIL arguments: `mail check env` resets the env to a scene: give --suite "
               "SUITE and one --task TASK")
         return 2
+    try:
+        config = load_config(args.config) if args.config else {}
+    except PluginError as e:
+        print(f"FAIL config: {e}")
+        return 1
     m = get_manager()
     try:
         obj = m.make(kind, args.name, **config)
