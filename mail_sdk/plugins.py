@@ -98,13 +98,19 @@ class PluginSet:
     inline: tuple[tuple[str, str, bool], ...] = ()
     unsendable: tuple[str, ...] = ()
 
-    def manager(self) -> "PluginManager":
+    def sendable(self) -> "PluginSet":
+        """This set, if every inline plugin can be rebuilt in another process; else one error."""
         if self.unsendable:
             raise PluginError(
                 f"inline plugin(s) {', '.join(map(repr, self.unsendable))} cannot be rebuilt in "
                 "a worker process (defined inside a function or in __main__): define them at "
                 "module level, register them through an entry point, or run in this process "
                 "(--workers 0)")
+        return self
+
+    def manager(self) -> "PluginManager":
+        """A fresh manager with the same plugins (in a worker process)."""
+        self.sendable()
         m = PluginManager(autoload=self.autoload, allowlist=self.allowlist)
         for name, ref, instantiate in self.inline:
             module, _, attr = ref.partition(":")

@@ -26,6 +26,7 @@ from multiprocessing import resource_tracker
 from multiprocessing.connection import wait as mp_wait
 from typing import Protocol
 
+from ..plugins import PluginSet
 from .engine import RolloutJob, RolloutResult, Watch, Worker, _errored
 
 __all__ = ["Executor", "SerialExecutor", "LocalPoolExecutor", "RayExecutor", "make_executor"]
@@ -104,7 +105,8 @@ class _SharedWatch(Watch):
         self._expiry.value = call[0]
 
 
-def _pool_main(conn, parent_pid: int, threads: str, expiry, description) -> None:
+def _pool_main(conn, parent_pid: int, threads: str, expiry, description,
+               plugins: PluginSet | None) -> None:
     """Entry point of a local pool worker process."""
     # Ctrl-C goes to the whole process group, SIGTERM may too (Slurm): the driver decides,
     # and a worker killed by it must not turn its rollout into an errored one.
@@ -121,7 +123,8 @@ def _pool_main(conn, parent_pid: int, threads: str, expiry, description) -> None
                 os._exit(1)
 
     threading.Thread(target=watchdog, daemon=True).start()
-    worker = Worker(watch=_SharedWatch(expiry, description))
+    worker = Worker(plugins.manager() if plugins else None,
+                    watch=_SharedWatch(expiry, description))
     try:
         while True:
             try:
@@ -139,14 +142,14 @@ def _pool_main(conn, parent_pid: int, threads: str, expiry, description) -> None
 
 
 class _Proc:
-    def __init__(self, ctx, threads: str):
+    def __init__(self, ctx, threads: str, plugins: PluginSet | None):
         self.conn, child = ctx.Pipe()
         # The deadline (time.monotonic) of the worker's current plugin call, 0 when none,
         # and what that call is: written by the worker, read by the driver.
         self.expiry = ctx.Value("d", 0.0, lock=False)
         self.description = ctx.Array("c", 1024, lock=False)
         self.proc = ctx.Process(target=_pool_main, args=(child, os.getpid(), threads,
-                                                         self.expiry, self.description),
+                                                         self.expiry, self.description, plugins),
                                 daemon=True)
         # Born with SIGINT/SIGTERM blocked (the mask survives fork and exec), so a Ctrl-C while
         # the worker still imports cannot kill it; in this process they just wait. The
@@ -175,14 +178,20 @@ class LocalPoolExecutor:
 
     Args:
         n: number of worker processes (default: the number of cores).
+        plugins: the plugin set every worker rebuilds (default: each worker's process-wide
+            manager, from the environment).
     """
 
-    def __init__(self, n: int | None = None):
+    def __init__(self, n: int | None = None, plugins: PluginSet | None = None):
         self.n_workers = n or os.cpu_count() or 1
         self._ctx = mp.get_context("spawn")
         self._threads = _threads_per_worker(self.n_workers)
-        self._procs = [_Proc(self._ctx, self._threads) for _ in range(self.n_workers)]
+        self._plugins = plugins.sendable() if plugins else None
+        self._procs = [self._proc() for _ in range(self.n_workers)]
         self._deaths = 0  # consecutive worker deaths with no result in between
+
+    def _proc(self) -> _Proc:
+        return _Proc(self._ctx, self._threads, self._plugins)
 
     def idle(self) -> list[int]:
         return [i for i, p in enumerate(self._procs) if p.job is None]
@@ -241,7 +250,7 @@ class LocalPoolExecutor:
 
     def _replace(self, p: _Proc) -> None:
         p.conn.close()
-        self._procs[self._procs.index(p)] = _Proc(self._ctx, self._threads)
+        self._procs[self._procs.index(p)] = self._proc()
 
     def shutdown(self) -> None:
         for p in self._procs:
@@ -264,10 +273,10 @@ class LocalPoolExecutor:
 class _RayWorker:
     """A Ray actor holding one ``Worker`` (one env per actor process)."""
 
-    def __init__(self, threads: str):
+    def __init__(self, threads: str, plugins: PluginSet | None):
         for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
             os.environ.setdefault(var, threads)
-        self.worker = Worker()
+        self.worker = Worker(plugins.manager() if plugins else None)
 
     def run(self, job: RolloutJob) -> RolloutResult:
         return self.worker.run(job)
@@ -280,10 +289,12 @@ class RayExecutor:
         n: number of actors (default: the cluster's CPUs).
         address: a running cluster (``ray://…`` or ``host:port``); ``None`` starts a local one.
         temp_dir: Ray's session folder for a local cluster (default: a fresh temporary one).
+        plugins: the plugin set every actor rebuilds (default: each actor's process-wide
+            manager, from its environment).
     """
 
     def __init__(self, n: int | None = None, address: str | None = None,
-                 temp_dir: str | None = None):
+                 temp_dir: str | None = None, plugins: PluginSet | None = None):
         try:
             import ray
         except ImportError:
@@ -306,7 +317,8 @@ class RayExecutor:
         self._cls = ray.remote(num_cpus=1)(_RayWorker)
         threads = _threads_per_worker(self.n_workers)
         self._threads = threads
-        self._actors = [self._cls.remote(threads) for _ in range(self.n_workers)]
+        self._plugins = plugins.sendable() if plugins else None
+        self._actors = [self._cls.remote(threads, self._plugins) for _ in range(self.n_workers)]
         self._jobs: dict[int, RolloutJob | None] = {i: None for i in range(self.n_workers)}
         self._tasks: dict[int, tuple[str, str] | None] = {i: None for i in range(self.n_workers)}
         self._refs: dict = {}
@@ -336,7 +348,7 @@ class RayExecutor:
             except Exception as e:  # noqa: BLE001 — the actor died: errored, replace it
                 out.append((job, _errored(job, f"ray worker failed: {type(e).__name__}: {e}",
                                           0.0)))
-                self._actors[w] = self._cls.remote(self._threads)
+                self._actors[w] = self._cls.remote(self._threads, self._plugins)
                 self._tasks[w] = None
         return out
 
@@ -354,9 +366,13 @@ class RayExecutor:
 
 def make_executor(backend: str, workers: int | None, address: str | None = None,
                   manager=None) -> Executor:
-    """``local`` (``workers`` = 0: this process), or ``ray``."""
+    """``local`` (``workers`` = 0: this process), or ``ray``. Workers in other processes
+    rebuild ``manager``'s plugin set, so a run's recorded plugins are what its workers used."""
+    from ..plugins import get_manager
+
+    m = manager or get_manager()
     if backend == "local":
-        return SerialExecutor(manager) if workers == 0 else LocalPoolExecutor(workers)
+        return SerialExecutor(m) if workers == 0 else LocalPoolExecutor(workers, m.plugin_set())
     if backend == "ray":
-        return RayExecutor(workers or None, address)
+        return RayExecutor(workers or None, address, plugins=m.plugin_set())
     raise ValueError(f"unknown backend {backend!r}; backends are local, ray")

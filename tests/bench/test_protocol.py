@@ -8,6 +8,7 @@ from mail_sdk import CELLS, onset_step
 from mail_sdk.bench.engine import policy_seed
 from mail_sdk.bench.protocol import BenchConfig, BenchError, run_bench
 from mail_sdk.bench.store import ResultsStore
+from mail_sdk.arms import parse_arms
 from mail_sdk.hookspecs import hookimpl
 from mail_thirdparty_fixture.toybench import ToyServo
 
@@ -139,3 +140,33 @@ def test_local_pool_gives_the_same_outcomes_as_in_process(toy, kit, tmp_path):
         for r in serial:
             assert np.array_equal(a.actions(r.key), b.actions(r.key))
             assert kit.strip(a.queries(r.key)) == kit.strip(b.queries(r.key))
+
+
+def test_pool_workers_use_the_managers_plugins_not_their_own(tmp_path):
+    """run_bench(manager=…) with an inline plugin: every worker process rebuilds that plugin
+    set, so what the run records as its plugins is what the workers used."""
+    from mail_sdk.plugins import PluginError, PluginManager
+    from mail_thirdparty_fixture.toybench import InlineToyPolicies
+
+    m = PluginManager()
+    m.register(InlineToyPolicies(), name="inline_toy")
+    arms = parse_arms([{"name": "A", "policy": {"name": "toy-inline-servo"}}])
+    with ResultsStore(tmp_path / "p.sqlite") as store:
+        run_bench(arms, store, BenchConfig(suite="toy", scenes=2, workers=2), manager=m)
+        recs = store.rollouts()
+        plugins = store.runs()[-1]["plugins"]
+    assert recs and all(r.status == "ok" for r in recs), [r.error for r in recs]
+    assert "inline_toy" in plugins
+
+    class Local:  # defined in a function: no worker process can import it by name
+        @hookimpl
+        def register_policies(self, register):
+            register("toy-local", ToyServo)
+
+    m2 = PluginManager()
+    m2.register(Local(), name="local")
+    arms = parse_arms([{"name": "B", "policy": {"name": "toy-local"}}])
+    with ResultsStore(tmp_path / "q.sqlite") as store:
+        with pytest.raises(PluginError, match=r"inline plugin\(s\) 'local' cannot be rebuilt in a "
+                                              r"worker process .*--workers 0"):
+            run_bench(arms, store, BenchConfig(suite="toy", scenes=1, workers=2), manager=m2)

@@ -418,3 +418,12 @@ def register_predictors(register):
 def register_gates(register):
     register("toy-age", "mail_thirdparty_fixture.toybench:ToyAge",
              description="toy gate: route age and motion budgets")
+
+
+class InlineToyPolicies:
+    """Not an entry point: a plugin a test registers inline on its own manager, which pool
+    workers must rebuild (run_bench(manager=…) is honoured in every worker process)."""
+
+    @hookimpl
+    def register_policies(self, register):
+        register("toy-inline-servo", ToyServo, description="toy-servo, registered inline")
