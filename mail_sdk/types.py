@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import enum
 import math
+import numbers
 from fractions import Fraction
 from typing import Any, Mapping
 
@@ -101,7 +102,25 @@ def onset_step(f: float, t_healthy: int, t_max: int) -> int:
 
     Computed in exact rational arithmetic so a product that is exactly x.5 rounds up on
     every platform (0.45 is not representable in binary floating point).
+
+    Args:
+        f: onset fraction, in (0, 1].
+        t_healthy: completion step T_healthy of the healthy rollout, ≥ 1.
+        t_max: the task's horizon T_max, ≥ 1.
+
+    Raises:
+        ValueError: an argument is out of range or not finite; the message names it.
     """
+    for name, value in (("f", f), ("t_healthy", t_healthy), ("t_max", t_max)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) \
+                or not math.isfinite(value):
+            raise ValueError(f"onset_step: {name} must be a finite number, got {value!r}")
+    if not 0 < f <= 1:
+        raise ValueError(f"onset_step: onset fraction f must lie in (0, 1], got {f!r}")
+    for name, value in (("t_healthy", t_healthy), ("t_max", t_max)):
+        if value != int(value) or value < 1:
+            raise ValueError(f"onset_step: {name} must be a whole number of steps ≥ 1, "
+                             f"got {value!r}")
     exact = Fraction(f).limit_denominator(10_000) * t_healthy + Fraction(1, 2)
     return min(t_max - 1, math.floor(exact))
 

@@ -46,6 +46,29 @@ def test_onset_step_eq1(f, t_healthy, t_max, expected):
     assert onset_step(f, t_healthy, t_max) == expected
 
 
+@pytest.mark.parametrize("args,match", [
+    ((1.5, 100, 500), r"onset fraction f must lie in \(0, 1\], got 1.5"),
+    ((0.0, 100, 500), r"onset fraction f must lie in \(0, 1\], got 0.0"),
+    ((-0.3, 100, 500), r"onset fraction f must lie in \(0, 1\], got -0.3"),
+    ((0.3, -5, 500), r"t_healthy must be a whole number of steps ≥ 1, got -5"),
+    ((0.3, 0, 500), r"t_healthy must be a whole number of steps ≥ 1, got 0"),
+    ((0.3, 10.5, 500), r"t_healthy must be a whole number of steps ≥ 1, got 10.5"),
+    ((0.3, 100, 0), r"t_max must be a whole number of steps ≥ 1, got 0"),
+    ((float("nan"), 100, 500), r"f must be a finite number, got nan"),
+    ((0.3, float("inf"), 500), r"t_healthy must be a finite number, got inf"),
+    ((0.3, 100, None), r"t_max must be a finite number, got None"),
+    ((0.3, True, 500), r"t_healthy must be a finite number, got True"),
+])
+def test_onset_step_names_the_bad_argument(args, match):
+    with pytest.raises(ValueError, match=f"^onset_step: {match}$"):
+        onset_step(*args)
+
+
+def test_onset_step_accepts_the_edges_of_its_domain():
+    assert onset_step(1.0, 40, 500) == 40 and onset_step(0.3, 1, 1) == 0
+    assert onset_step(np.float64(0.45), np.int64(50), 500) == 23  # numpy scalars are numbers
+
+
 def test_missing_frame_carries_no_pixels():
     Frame.missing("wrist", step=3)
     with pytest.raises(ValidationError, match="'wrist'.*missing frame carries no pixels"):

@@ -12,6 +12,7 @@ arm gives all counts of eq. 2 for all resamples at once.
 
 from __future__ import annotations
 
+import warnings
 from typing import Sequence
 
 import numpy as np
@@ -59,7 +60,8 @@ def resampled_scores(features: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray,
             estimate).
 
     Returns:
-        H (A, B), M (A, B, 9) with n/a as 0, S (A, B).
+        H (A, B), M (A, B, 9) with n/a as 0, S (A, B); NaN marks a ratio (and its S_j) whose
+        every rollout was excluded on that resample: unmeasured, left out of the suite means.
     """
     a, n, k = features.shape
     # Counts are small integers, exact in float32: the product is exact and twice as fast;
@@ -71,9 +73,11 @@ def resampled_scores(features: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray,
     nc = len(CELL_NAMES)
     h_den, n_h = counts[:, 0], counts[:, 1]
     den, num = counts[:, 2:2 + nc], counts[:, 2 + nc:]
-    H = n_h / np.maximum(h_den, 1.0)                                # H_j (0 when h_den = 0)
-    M = num / np.maximum(den, 1.0)                                  # M_{c,j}, n/a → 0
-    S = np.where(n_h > 0, (H + M.sum(axis=1)) / 10, 0.0)            # S_j, 0 if N^H_j = 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        H = n_h / h_den                                             # H_j; NaN: all excluded
+        # M_{c,j}; n/a (N^H_j = 0) → 0 as in S_MAIL; NaN where every rollout was excluded.
+        M = np.where(n_h[:, None] > 0, num / den, np.where(np.isnan(H), np.nan, 0.0)[:, None])
+    S = np.where(n_h > 0, (H + M.sum(axis=1)) / 10, H * 0.0)       # S_j, 0 if N^H_j = 0
     return H.T, M.transpose(2, 0, 1), S.T
 
 
@@ -109,7 +113,8 @@ class BootstrapResult(_Model):
 
     def _interval(self, estimate: float, samples: np.ndarray) -> Interval:
         q = (1 - self.level) / 2
-        lo, hi = np.quantile(samples, [q, 1 - q])
+        lo, hi = np.nanquantile(samples, [q, 1 - q]) if np.isfinite(samples).any() \
+            else (np.nan, np.nan)
         return Interval(estimate=float(estimate), low=float(lo), high=float(hi), level=self.level)
 
     def interval(self, arm: str) -> Interval:
@@ -143,12 +148,12 @@ class BootstrapResult(_Model):
                              f"{', '.join(self.categories)}")
         cols = [self.tasks.index(t) for t in self.categories[category]]
         i = self._i(arm)
-        est = self.point_s_task[i, cols].mean()
-        smp = self.s_task[i][:, cols].mean(axis=1)
+        est = _task_mean(self.point_s_task[i, cols])
+        smp = _task_mean(self.s_task[i][:, cols])
         if base is not None:
             j = self._i(base)
-            est = est - self.point_s_task[j, cols].mean()
-            smp = smp - self.s_task[j][:, cols].mean(axis=1)
+            est = est - _task_mean(self.point_s_task[j, cols])
+            smp = smp - _task_mean(self.s_task[j][:, cols])
         return self._interval(est, smp)
 
 
@@ -184,10 +189,9 @@ def paired_bootstrap(
     rng = np.random.default_rng(seed)
     tasks = outcomes.tasks
     A, B, J = len(arms), n_resamples, len(tasks)
-    h = np.zeros((A, B))
-    m = np.zeros((A, B, len(CELL_NAMES)))
+    h, m = _Mean((A, B)), _Mean((A, B, len(CELL_NAMES)))
     s_task = np.zeros((A, B, J))
-    point_m = np.zeros((A, len(CELL_NAMES)))
+    point_m = _Mean((A, len(CELL_NAMES)))
     point_s_task = np.zeros((A, J))
     for t_i, task in enumerate(tasks):
         f = outcomes.features(task)[sel]
@@ -199,11 +203,11 @@ def paired_bootstrap(
         else:
             parts = [resampled_scores(f[a:a + 1], resample_indices(rng, B, n)) for a in range(A)]
             H, M, S = (np.concatenate(p, axis=0) for p in zip(*parts))
-        h += H
-        m += M
+        h.add(H)
+        m.add(M)
         s_task[:, :, t_i] = S
         H0, M0, S0 = resampled_scores(f, np.arange(n)[None])  # identity resample
-        point_m += M0[:, 0]
+        point_m.add(M0[:, 0])
         point_s_task[:, t_i] = S0[:, 0]
     cats: dict[str, list[str]] = {}
     for t, ti in outcomes.info.items():
@@ -211,5 +215,32 @@ def paired_bootstrap(
     return BootstrapResult(
         arms=arms, tasks=tasks, categories={c: tuple(v) for c, v in cats.items()},
         n_resamples=B, seed=seed, level=level, paired=paired,
-        s_mail=s_task.mean(axis=2), h=h / J, m=m / J, s_task=s_task,
-        point_s_mail=point_s_task.mean(axis=1), point_m=point_m / J, point_s_task=point_s_task)
+        s_mail=_task_mean(s_task), h=h.value(), m=m.value(), s_task=s_task,
+        point_s_mail=_task_mean(point_s_task), point_m=point_m.value(),
+        point_s_task=point_s_task)
+
+
+def _task_mean(x: np.ndarray) -> np.ndarray:
+    """Mean over tasks (last axis) of the measured values: an unmeasured S_j (NaN) is left
+    out, as in ``score``; NaN only where no task has a value."""
+    if not np.isnan(x).any():
+        return x.mean(axis=-1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN slice: stays NaN
+        return np.nanmean(x, axis=-1)
+
+
+class _Mean:
+    """Running mean over tasks that leaves NaN (unmeasured) values out."""
+
+    def __init__(self, shape: tuple[int, ...]):
+        self.total, self.count = np.zeros(shape), np.zeros(shape)
+
+    def add(self, x: np.ndarray) -> None:
+        ok = ~np.isnan(x)
+        self.total += np.where(ok, x, 0.0)
+        self.count += ok
+
+    def value(self) -> np.ndarray:
+        with np.errstate(invalid="ignore"):
+            return self.total / self.count

@@ -3,7 +3,8 @@
 * ``scenes_solved``  — the paper's Fig. 1b: scenes solved healthy and after each role is lost
   at 30/45/60 %, one bar per arm.
 * ``score_vs_onset`` — Fig. 4: M_c against onset per lost role, one line per arm, H marked.
-* ``heatmap``        — M_{c,j} per task and cell for one arm; n/a cells grey.
+* ``heatmap``        — M_{c,j} per task and cell for one arm, labelled exactly as the per-task
+  table prints them; n/a (and err, unmeasured) cells grey.
 
 Each returns a ``matplotlib.figure.Figure``; ``png_bytes(fig)`` renders it.
 """
@@ -21,6 +22,10 @@ from .scores import CELL_NAMES, ArmScore
 __all__ = ["ROLE_GROUPS", "scenes_solved", "score_vs_onset", "heatmap", "png_bytes"]
 
 ROLE_GROUPS = (("Wrist", "W"), ("Third-person", "T"), ("All vision", "B"))
+
+
+def _nan(x: float | None) -> float:
+    return np.nan if x is None else x
 
 
 def _figure(w: float, h: float):
@@ -87,9 +92,9 @@ def score_vs_onset(scores: Sequence[ArmScore]):
     xs = [0] + [1 + i for i in range(len(ONSETS))]
     for ax, (role, cond) in zip(axes, ROLE_GROUPS):
         for s, color in zip(scores, _colors(len(scores))):
-            ys = [s.M[f"{cond}{round(f * 100):02d}"] for f in ONSETS]
+            ys = [_nan(s.M[f"{cond}{round(f * 100):02d}"]) for f in ONSETS]
             ax.plot(xs[1:], ys, "-o", color=color, label=s.arm, ms=4)
-            ax.plot([xs[0]], [s.H], marker="s", color=color, ls="none", ms=6)
+            ax.plot([xs[0]], [_nan(s.H)], marker="s", color=color, ls="none", ms=6)
         ax.set_xticks(xs, ["H"] + [f"{round(f * 100)}%" for f in ONSETS])
         ax.set_title(f"{role} missing", fontsize=10)
         ax.set_xlabel(r"onset (fraction of $T_\mathrm{healthy}$)", fontsize=8)
@@ -107,19 +112,19 @@ def heatmap(score: ArmScore):
     tasks = list(score.tasks.values())
     if not tasks:
         raise ValueError(f"heatmap of {score.arm!r}: no tasks")
-    data = np.array([[np.nan if t.M[c] is None else t.M[c] for c in CELL_NAMES] for t in tasks])
+    from .tables import num  # the tables' number formatting: the heatmap prints what they do
+
+    data = np.array([[_nan(t.M[c]) for c in CELL_NAMES] for t in tasks])
     fig = _figure(7.5, 0.9 + 0.32 * len(tasks))
     ax = fig.add_subplot()
     ax.set_facecolor("0.85")
     im = ax.imshow(np.ma.masked_invalid(data), vmin=0, vmax=1, cmap="viridis", aspect="auto")
     for i in range(data.shape[0]):
         for j in range(data.shape[1]):
-            v = data[i, j]
-            if np.isnan(v):
-                ax.text(j, i, "n/a", ha="center", va="center", fontsize=7, color="0.3")
-            else:
-                ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7,
-                        color="white" if v < 0.55 else "black")
+            v, t = data[i, j], tasks[i]
+            label = num(t.M[CELL_NAMES[j]], 2, unmeasured=CELL_NAMES[j] in t.unmeasured).plain()
+            ax.text(j, i, label, ha="center", va="center", fontsize=7,
+                    color="0.3" if np.isnan(v) else "white" if v < 0.55 else "black")
     ax.set_xticks(range(len(CELL_NAMES)), CELL_NAMES, fontsize=8)
     ax.set_yticks(range(len(tasks)), [f"{t.task} ({t.n_healthy})" for t in tasks], fontsize=8)
     for x in (2.5, 5.5):

@@ -12,11 +12,18 @@ failures: the scene drops out of that one denominator (an errored healthy rollou
 an errored or audit-failed W30 rollout leaves that cell's N^H_j) and is listed in
 ``ArmScore.excluded``. Rollouts that are simply **missing** (never run) keep their scene in the
 denominator, so an incomplete run is never silently rescored on fewer scenes: its scores are
-lower bounds of the complete run's, and ``ArmScore.complete`` is False with a warning.
+lower bounds of the complete run's.
+
+A ratio whose every rollout was excluded is **unmeasured** (``None``), never 0: a task whose
+healthy rollouts all errored, or a healthy-solved task with a fully excluded cell, has no S_j
+(``TaskScore.unmeasured`` names the columns), and S_MAIL is then the mean over the tasks that
+have one. Missing, errored or unmeasured rollouts make a task and its arm **incomplete**
+(``complete`` False, a warning); reports mark every number computed from an incomplete run.
 """
 
 from __future__ import annotations
 
+import collections
 import warnings
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -91,18 +98,36 @@ class TaskScore(_Model):
     n_scenes: int = Field(description="n_j")
     n_healthy: int = Field(description="N^H_j")
     healthy_denominator: int = Field(description="n_j less scenes whose healthy rollout errored")
-    H: float
+    H: float | None = Field(description="H_j; None when every healthy rollout was excluded")
     n_success: dict[str, int] = Field(description="N^c_j per cell")
     n_scored: dict[str, int] = Field(
         description="cell denominator: N^H_j less that cell's excluded rollouts")
-    M: dict[str, float | None] = Field(description="M_{c,j}; None prints n/a")
-    S: float
+    M: dict[str, float | None] = Field(
+        description="M_{c,j}; None prints n/a (no healthy success) or err (all excluded)")
+    S: float | None = Field(description="S_j; None when a column of it is unmeasured")
     n_missing: int = Field(0, description="rollouts the protocol calls for that are absent")
     n_excluded: int = 0
+    n_errored: int = Field(0, description="excluded rollouts that errored (not audit failures)")
+    missing: dict[str, int] = Field(default_factory=dict,
+                                    description='absent rollouts per column ("H", "W30", …)')
+    errored: dict[str, int] = Field(default_factory=dict, description="errored per column")
+    unmeasured: tuple[str, ...] = Field(
+        (), description='columns whose every rollout was excluded ("H" or cells of a '
+                        'healthy-solved task): their ratio is undefined, not 0')
 
     @property
     def has_healthy_success(self) -> bool:
         return self.n_healthy > 0
+
+    @property
+    def complete(self) -> bool:
+        """No rollout of the task is missing or errored and every ratio is measured."""
+        return not (self.n_missing or self.n_errored or self.unmeasured)
+
+    def column_complete(self, column: str) -> bool:
+        """``column`` ("H" or a cell) has all its rollouts, none errored, and a value."""
+        return not (self.missing.get(column) or self.errored.get(column)
+                    or column in self.unmeasured)
 
 
 class CategoryScore(_Model):
@@ -112,9 +137,9 @@ class CategoryScore(_Model):
     tasks: tuple[str, ...]
     n_healthy: int
     n_scenes: int
-    H: float
-    M: dict[str, float]
-    S: float
+    H: float | None
+    M: dict[str, float | None]
+    S: float | None
 
 
 class ArmScore(_Model):
@@ -123,9 +148,11 @@ class ArmScore(_Model):
     arm: str
     tasks: dict[str, TaskScore]
     categories: dict[str, CategoryScore]
-    H: float = Field(description="mean of H_j over tasks")
-    M: dict[str, float] = Field(description="mean of M_{c,j} over tasks, n/a counted as 0")
-    s_mail: float
+    H: float | None = Field(description="mean of H_j over the tasks that have one")
+    M: dict[str, float | None] = Field(
+        description="mean of M_{c,j} over tasks, n/a counted as 0 and unmeasured ones left "
+                    "out; None when no task has a healthy success (n/a) or a value")
+    s_mail: float | None = Field(description="mean of S_j over the tasks that have one")
     n_healthy: int
     n_scenes: int
     excluded: tuple[Exclusion, ...] = ()
@@ -134,9 +161,20 @@ class ArmScore(_Model):
     warnings: tuple[str, ...] = ()
 
     @property
+    def incomplete_tasks(self) -> tuple[str, ...]:
+        """Tasks with missing or errored rollouts or an unmeasured ratio."""
+        return tuple(t for t, s in self.tasks.items() if not s.complete)
+
+    @property
     def complete(self) -> bool:
-        """Every rollout the protocol calls for is present (excluded ones count as present)."""
-        return self.n_missing == 0
+        """Every rollout the protocol calls for is present, none errored, every S_j measured
+        (audit-failed rollouts are protocol outcomes: they leave their denominator only)."""
+        return not self.incomplete_tasks
+
+    @property
+    def unscored_tasks(self) -> tuple[str, ...]:
+        """Tasks without S_j (an unmeasured ratio): S_MAIL averages over the others."""
+        return tuple(t for t, s in self.tasks.items() if s.S is None)
 
 
 class Outcomes(_Model):
@@ -296,12 +334,16 @@ def _ratio(num: int, den: int) -> float | None:
     return num / den if den > 0 else None
 
 
-def _task_score(task: str, ti: TaskInfo, c: np.ndarray) -> TaskScore:
-    """Eq. 2 for one task from its (n_j, 10) outcome codes, written out literally."""
+def _task_score(task: str, ti: TaskInfo, c: np.ndarray,
+                errored: Mapping[str, int] | None = None) -> TaskScore:
+    """Eq. 2 for one task from its (n_j, 10) outcome codes, written out literally.
+
+    ``errored``: column → errored rollouts among the EXCLUDED codes (the rest failed the audit).
+    """
     h = c[:, 0]
     n_h = int(np.sum(h == SUCCESS))                       # N^H_j
     h_den = int(np.sum(h != EXCLUDED))                    # n_j less errored healthy rollouts
-    H = n_h / h_den if h_den else 0.0                     # H_j = N^H_j / n_j
+    H = _ratio(n_h, h_den)                                # H_j = N^H_j / n_j
     solved = c[h == SUCCESS]
     n_success, n_scored, M = {}, {}, {}
     for k, name in enumerate(CELL_NAMES):
@@ -309,27 +351,51 @@ def _task_score(task: str, ti: TaskInfo, c: np.ndarray) -> TaskScore:
         n_success[name] = int(np.sum(col == SUCCESS))     # N^c_j
         n_scored[name] = int(np.sum(col != EXCLUDED))     # N^H_j less excluded rollouts
         M[name] = _ratio(n_success[name], n_scored[name]) if n_h else None
-    # A task without healthy success scores 0 (§3.2); an all-excluded cell adds 0 too.
-    S = (H + sum(m or 0.0 for m in M.values())) / 10 if n_h else 0.0
+    # An all-excluded ratio is unmeasured: it has no value, and neither has S_j (never a 0).
+    unmeasured = (("H",) if H is None else ()) + tuple(
+        name for name in CELL_NAMES if n_h and M[name] is None)
+    if unmeasured:
+        S = None
+    else:  # a task without healthy success scores 0 (§3.2)
+        S = (H + sum(M.values())) / 10 if n_h else 0.0
+    missing = {col: int(np.sum(c[:, k] == MISSING)) for k, col in enumerate(COLUMNS)}
+    errored = {k: v for k, v in (errored or {}).items() if v}
     return TaskScore(
         task=task, category=ti.category, n_scenes=ti.n_scenes, n_healthy=n_h,
         healthy_denominator=h_den, H=H, n_success=n_success, n_scored=n_scored, M=M, S=S,
-        n_missing=int(np.sum(c == MISSING)), n_excluded=int(np.sum(c == EXCLUDED)))
+        n_missing=sum(missing.values()), n_excluded=int(np.sum(c == EXCLUDED)),
+        n_errored=sum(errored.values()), missing={k: v for k, v in missing.items() if v},
+        errored=errored, unmeasured=unmeasured)
 
 
-def _mean(xs: Iterable[float]) -> float:
-    xs = list(xs)
-    return float(sum(xs) / len(xs)) if xs else 0.0
+def _mean(xs: Iterable[float | None]) -> float | None:
+    """Mean of the values that exist; None when there are none."""
+    xs = [x for x in xs if x is not None]
+    return float(sum(xs) / len(xs)) if xs else None
+
+
+def _cell_mean(ts: Sequence[TaskScore], cell: str) -> float | None:
+    """Suite mean of M_{c,j}: n/a (no healthy success) counts as 0 as in S_MAIL, an unmeasured
+    cell (or a task whose healthy rollouts all errored) is left out; None (n/a) when no task has
+    a healthy success."""
+    if not any(s.n_healthy for s in ts):
+        return None
+    return _mean(s.M[cell] if s.n_healthy else 0.0 if s.H is not None else None for s in ts)
 
 
 def score_outcomes(outcomes: Outcomes, arm: str) -> ArmScore:
     """Eq. 2 for one arm of ``outcomes``: per task, per category and S_MAIL."""
     a = outcomes.arm_index(arm)
-    tasks = {t: _task_score(t, ti, outcomes.codes[t][a]) for t, ti in outcomes.info.items()}
+    excluded = tuple(outcomes.excluded.get(arm, ()))
+    errored: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
+    for e in excluded:
+        if e.status == "errored":
+            errored[e.task][e.column] += 1
+    tasks = {t: _task_score(t, ti, outcomes.codes[t][a], errored.get(t))
+             for t, ti in outcomes.info.items()}
 
-    def means(ts: list[TaskScore]) -> tuple[float, dict[str, float], float]:
-        return (_mean(s.H for s in ts),
-                {c: _mean(s.M[c] or 0.0 for s in ts) for c in CELL_NAMES},
+    def means(ts: list[TaskScore]) -> tuple[float | None, dict[str, float | None], float | None]:
+        return (_mean(s.H for s in ts), {c: _cell_mean(ts, c) for c in CELL_NAMES},
                 _mean(s.S for s in ts))
 
     cats: dict[str, list[TaskScore]] = {}
@@ -344,12 +410,23 @@ def score_outcomes(outcomes: Outcomes, arm: str) -> ArmScore:
     H, M, S = means(list(tasks.values()))
     n_missing = sum(s.n_missing for s in tasks.values())
     notes = list(outcomes.notes.get(arm, []))
-    if n_missing:
-        by_task = ", ".join(f"{s.task} ({s.n_missing})" for s in tasks.values() if s.n_missing)
-        notes.insert(0, f"arm {arm!r}: incomplete coverage, {n_missing} rollout(s) missing — "
-                        f"{by_task}; missing rollouts count as not solved, so these scores are "
-                        f"lower bounds of the complete run's")
-    excluded = tuple(outcomes.excluded.get(arm, ()))
+    incomplete = [s for s in tasks.values() if not s.complete]
+    if incomplete:
+        def why(s: TaskScore) -> str:
+            parts = [f"{s.n_missing} missing"] if s.n_missing else []
+            parts += [f"{s.n_errored} errored"] if s.n_errored else []
+            parts += [f"no value for {', '.join(s.unmeasured)} (every rollout excluded)"] \
+                if s.unmeasured else []
+            return f"{s.task} ({'; '.join(parts)})"
+
+        unscored = [s.task for s in incomplete if s.S is None]
+        notes.insert(0, f"arm {arm!r}: INCOMPLETE run — {', '.join(map(why, incomplete))}; "
+                        + (f"S_MAIL averages {len(tasks) - len(unscored)} of {len(tasks)} tasks "
+                           f"({', '.join(unscored)} unscored); " if unscored else "")
+                        + ("missing rollouts count as not solved (lower bounds); "
+                           if n_missing else "") + "rerun the same `mail run`"
+                        + (" with --retry-errored" if any(s.n_errored for s in incomplete)
+                           else "") + " to complete it")
     if excluded:
         notes.append(f"arm {arm!r}: {len(excluded)} rollout(s) errored or failed the audit and "
                      f"are excluded from their denominators (see the excluded table)")

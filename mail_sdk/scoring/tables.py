@@ -2,7 +2,10 @@
 
 Builders return a format-neutral ``Table``; numbers are formatted only by the renderer so one
 table prints identically-rounded values in every format (3 decimals; 2 for the per-task cells
-as in the paper's Tables 9–12; "n/a" for a task without healthy success; Δ with its sign).
+as in the paper's Tables 9–12; "n/a" for a task without healthy success; "err" for a ratio whose
+every rollout was excluded; Δ with its sign). One rounding rule everywhere, Python's own
+(``f"{x:.2f}"``: round-half-even on the binary value, so 20/32 = 0.625 prints 0.62, as in the
+paper). A value computed from an incomplete run (missing or errored rollouts) carries "*".
 
 * ``main_table``      — Table 6: H, W30 … B60, S_MAIL per arm.
 * ``category_table``  — Table 2: the same per task category, AVG and Δ vs a base arm.
@@ -18,15 +21,15 @@ from __future__ import annotations
 
 import collections
 import csv
+import dataclasses
 import html
 import io
 import re
-from decimal import ROUND_HALF_UP, Decimal
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 from .bootstrap import BootstrapResult
-from .scores import CELL_NAMES, ArmScore
+from .scores import CELL_NAMES, ArmScore, TaskScore
 
 __all__ = [
     "Fmt", "Table", "GROUPS", "shown", "shown_delta", "num", "signed", "interval", "text", "blank",
@@ -40,6 +43,10 @@ GROUPS = (("Wrist missing", CELL_NAMES[0:3]), ("Third-person missing", CELL_NAME
 """The column groups of every grid table (the LaTeX cmidrule groups)."""
 
 DAGGER = "†"
+INCOMPLETE = "*"
+"""Marks a number computed from an incomplete run (rollouts missing or errored)."""
+UNMEASURED = "err"
+"""Printed for a ratio whose every rollout was excluded: it has no value (never 0)."""
 
 
 @dataclass(frozen=True)
@@ -55,6 +62,8 @@ class Fmt:
     decimals: int = 3
     bold: bool = False
     mark: bool = False  # a dagger: this ratio's denominator lost excluded rollouts
+    incomplete: bool = False  # "*": computed from a run with missing or errored rollouts
+    none: str = "n/a"  # what None prints: n/a (no healthy success) or err (unmeasured)
     latex: str | None = None
     html: str | None = None
 
@@ -66,7 +75,7 @@ class Fmt:
         if self.kind == "text":
             return str(self.value)
         if self.kind == "num":
-            s = "n/a" if self.value is None else _fixed(self.value, self.decimals)
+            s = self.none if self.value is None else _fixed(self.value, self.decimals)
         elif self.kind == "signed":
             s = _signed(self.value, self.decimals, minus)
         elif self.kind in ("interval", "signed_interval"):
@@ -76,7 +85,7 @@ class Fmt:
             s = f"[{f(lo)}, {f(hi)}]"
         else:
             raise ValueError(f"unknown cell kind {self.kind!r}")
-        return s + (DAGGER if self.mark else "")
+        return s + (DAGGER if self.mark else "") + (INCOMPLETE if self.incomplete else "")
 
     def as_latex(self) -> str:
         if self.latex is not None:
@@ -84,12 +93,19 @@ class Fmt:
         elif self.kind == "text":
             s = latex_escape(str(self.value))
         elif self.kind in ("signed", "signed_interval"):
-            s = f"${self.plain().replace(DAGGER, '')}$"
+            s = f"${self._bare()}$"
         else:
-            s = self.plain().replace(DAGGER, "")
+            s = self._bare()
         if self.mark:
             s += r"$^\dagger$"
+        if self.incomplete:
+            s += r"$^{*}$"
         return rf"\textbf{{{s}}}" if self.bold and s else s
+
+    def _bare(self) -> str:
+        s = self.plain()
+        s = s[:-1] if self.incomplete else s
+        return s[:-1] if self.mark else s
 
     def as_html(self) -> str:
         s = self.html if self.html is not None else html.escape(self.plain(minus="\u2212"))
@@ -101,11 +117,9 @@ class Fmt:
 
 
 def _fixed(x: float, d: int) -> str:
-    # Half-up on the decimal value a reader computes by hand (0.2875 → 0.288), not on its
-    # binary neighbour (0.28749999…): round to 12 places first to drop float noise.
-    q = Decimal(repr(round(float(x), 12))).quantize(Decimal(1).scaleb(-d), ROUND_HALF_UP)
-    s = f"{q:f}"
-    return s[1:] if s.startswith("-") and q == 0 else s  # no "-0.000"
+    # Python's rounding, the paper's and every other printer's (plots, f-strings): one rule.
+    s = f"{float(x):.{d}f}"
+    return s[1:] if s.startswith("-") and float(s) == 0 else s  # no "-0.000"
 
 
 def _signed(x: float, d: int, minus: str = "-") -> str:
@@ -116,7 +130,7 @@ def _signed(x: float, d: int, minus: str = "-") -> str:
 
 
 def shown(x: float, decimals: int = 3) -> float:
-    """``x`` as printed (half-up to ``decimals``)."""
+    """``x`` as printed (Python's rounding to ``decimals``)."""
     return float(_fixed(x, decimals))
 
 
@@ -126,8 +140,10 @@ def shown_delta(a: float, b: float, decimals: int = 3) -> float:
     return round(shown(a, decimals) - shown(b, decimals), decimals)
 
 
-def num(x: float | None, decimals: int = 3, *, bold: bool = False, mark: bool = False) -> Fmt:
-    return Fmt("num", x, decimals, bold, mark)
+def num(x: float | None, decimals: int = 3, *, bold: bool = False, mark: bool = False,
+        incomplete: bool = False, unmeasured: bool = False) -> Fmt:
+    """A number; None prints n/a, or err when ``unmeasured`` (every rollout excluded)."""
+    return Fmt("num", x, decimals, bold, mark, incomplete, UNMEASURED if unmeasured else "n/a")
 
 
 def signed(x: float, decimals: int = 3, *, bold: bool = False) -> Fmt:
@@ -339,12 +355,42 @@ def _arm(name: str) -> Fmt:
     return text(name)
 
 
+def _partial(tasks: Sequence[TaskScore], column: str) -> bool:
+    """Some task's ``column`` ("H", a cell, or "S" for S_j) comes from an incomplete run."""
+    return any(not (t.complete if column == "S" else t.column_complete(column)) for t in tasks)
+
+
+def _value(x: float | None, tasks: Sequence[TaskScore], column: str, *, decimals: int = 3,
+           bold: bool = False) -> Fmt:
+    """A mean over ``tasks`` of one column, marked "*" when any of them is incomplete; None
+    prints n/a when no task had a healthy success (a cell), else err (nothing measured)."""
+    unmeasured = x is None and (column in ("H", "S") or any(t.n_healthy for t in tasks))
+    return num(x, decimals, bold=bold, incomplete=_partial(tasks, column), unmeasured=unmeasured)
+
+
+def _grid(s: ArmScore, tasks: Sequence[TaskScore] | None = None,
+          values: tuple | None = None) -> list[Fmt]:
+    """H, W30 … B60 and S (bold) of an arm, or of ``tasks`` (a category) with ``values``."""
+    ts = list(s.tasks.values()) if tasks is None else list(tasks)
+    H, M, S = values or (s.H, s.M, s.s_mail)
+    return ([_value(H, ts, "H")] + [_value(M[c], ts, c) for c in CELL_NAMES]
+            + [_value(S, ts, "S", bold=True)])
+
+
 def _notes(scores: Sequence[ArmScore]) -> list[str]:
     notes = []
     for s in scores:
         if not s.complete:
-            notes.append(f"{s.arm}: incomplete coverage ({s.n_missing} rollouts missing); "
-                         f"scores are lower bounds.")
+            n_err = sum(t.n_errored for t in s.tasks.values())
+            unscored = s.unscored_tasks
+            notes.append(
+                f"{s.arm}: INCOMPLETE run ({s.n_missing} rollouts missing, {n_err} errored; "
+                f"tasks {', '.join(s.incomplete_tasks)}): numbers marked {INCOMPLETE} come from "
+                f"it and are not final"
+                + (f"; S_MAIL averages the {len(s.tasks) - len(unscored)} of {len(s.tasks)} "
+                   f"tasks that have an S_j ({UNMEASURED}: every rollout of {', '.join(unscored)} "
+                   f"in some column errored)" if unscored else "")
+                + (", lower bounds where rollouts are missing" if s.n_missing else "") + ".")
         if s.excluded:
             notes.append(f"{s.arm}: {len(s.excluded)} rollout(s) excluded (errored or failed "
                          f"the audit); see the excluded table.")
@@ -366,8 +412,7 @@ def main_table(scores: Sequence[ArmScore], *, caption: str | None = None,
     """Table 6: healthy success H, M_c per cell and S_MAIL (bold), one row per arm."""
     _check_arms(scores, "main table")
     n_tasks = len(scores[0].tasks)
-    rows = [[_arm(s.arm), num(s.H)] + [num(s.M[c]) for c in CELL_NAMES]
-            + [num(s.s_mail, bold=True)] for s in scores]
+    rows = [[_arm(s.arm)] + _grid(s) for s in scores]
     return Table(
         caption=caption or (f"Main results. Healthy success H, conditional scores M_c under "
                             f"wrist (W), third-person (T) and all-vision (B) interruption at "
@@ -384,9 +429,10 @@ def ladder_table(scores: Sequence[ArmScore], *, caption: str | None = None,
     _check_arms(scores, "ladder table")
     rows = []
     for i, s in enumerate(scores):
-        d = blank() if i == 0 else signed(shown_delta(s.s_mail, scores[i - 1].s_mail))
-        rows.append([_arm(s.arm), num(s.H)] + [num(s.M[c]) for c in CELL_NAMES]
-                    + [num(s.s_mail, bold=True), d])
+        prev = scores[i - 1].s_mail if i else None
+        d = (blank() if prev is None or s.s_mail is None
+             else signed(shown_delta(s.s_mail, prev)))
+        rows.append([_arm(s.arm)] + _grid(s) + [d])
     return Table(
         caption=caption or "Ablation ladder. Δ is S_MAIL minus the row above.",
         label=label, header=[_h("Arm"), H_HEAD] + CELL_HEADS + [S_HEAD, D_HEAD], rows=rows,
@@ -444,12 +490,16 @@ def category_table(scores: Sequence[ArmScore], *, base: str | Mapping[str, str] 
             midrules.add(len(rows))
         for j, cat in enumerate(cats):
             v = values(s, cat)
-            cells = [num(x, bold=len(scores) > 1 and x is not None and round(x, 3)
-                         == round(best[cat][k], 3)) for k, x in enumerate(v)]
+            c = s.categories.get(cat)
+            cells = _grid(s, [s.tasks[t] for t in (c.tasks if c else ())],
+                          (v[0], dict(zip(CELL_NAMES, v[1:10])), v[10]))
+            cells = [dataclasses.replace(f, bold=len(scores) > 1 and x is not None
+                                         and shown(x) == shown(best[cat][k]))
+                     for k, (f, x) in enumerate(zip(cells, v))]
             if s.arm in bases:
                 b = by_arm[bases[s.arm]].categories.get(cat)
-                delta = (signed(shown_delta(v[-1], b.S)) if b is not None and v[-1] is not None
-                         else blank())
+                delta = (signed(shown_delta(v[-1], b.S))
+                         if b is not None and v[-1] is not None and b.S is not None else blank())
             elif s.arm in bases.values():
                 delta = Fmt("dash")
             else:
@@ -534,12 +584,16 @@ def task_table(score: ArmScore, *, caption: str | None = None, label: str | None
     rows = []
     for t in score.tasks.values():
         nh = str(t.n_healthy) if uniform else f"{t.n_healthy}/{t.n_scenes}"
-        cells = [num(t.M[c], decimals, mark=t.n_healthy > 0 and t.n_scored[c] < t.n_healthy)
-                 for c in CELL_NAMES]
-        rows.append([text(t.task), text(nh)] + cells + [num(t.S)])
+        nh += INCOMPLETE if not t.column_complete("H") else ""
+        blind = t.H is None  # every healthy rollout errored: no cell can be known either
+        cells = [num(t.M[c], decimals, mark=t.n_healthy > 0 and 0 < t.n_scored[c] < t.n_healthy,
+                     incomplete=blind or not t.column_complete(c),
+                     unmeasured=blind or c in t.unmeasured) for c in CELL_NAMES]
+        rows.append([text(t.task), text(nh)] + cells
+                    + [num(t.S, incomplete=not t.complete, unmeasured=t.S is None)])
     total = str(score.n_healthy) if uniform else f"{score.n_healthy}/{score.n_scenes}"
-    rows.append([text(f"Mean over {len(score.tasks)} tasks"), text(total)]
-                + [num(score.M[c]) for c in CELL_NAMES] + [num(score.s_mail, bold=True)])
+    total += INCOMPLETE if _partial(list(score.tasks.values()), "H") else ""
+    rows.append([text(f"Mean over {len(score.tasks)} tasks"), text(total)] + _grid(score)[1:])
     of = f"out of n_j = {ns.pop()} scenes" if uniform else "out of n_j scenes"
     notes = _notes([score])
     if any(r[2 + k].mark for r in rows for k in range(9)):
@@ -571,15 +625,19 @@ def coverage_table(scores: Sequence[ArmScore], *, label: str = "tab:mail-coverag
     """Per arm: scenes, healthy successes, rollouts missing and excluded, completeness."""
     rows = []
     for s in scores:
+        n_err = sum(t.n_errored for t in s.tasks.values())
         rows.append([text(s.arm), text(str(s.n_scenes)), text(str(s.n_healthy)),
-                     text(str(s.n_missing)), text(str(len(s.excluded))),
+                     text(str(s.n_missing)), text(str(len(s.excluded))), text(str(n_err)),
+                     text(", ".join(s.incomplete_tasks) or "-"),
                      text("yes" if s.complete else "no")])
     return Table(
         caption="Coverage. Missing rollouts keep their scene in the denominators (an "
-                "incomplete run is not rescored on fewer scenes); excluded ones leave it.",
+                "incomplete run is not rescored on fewer scenes); excluded ones leave it. A run "
+                "is complete when no rollout is missing or errored and every S_j has a value.",
         label=label, header=[_h(h) for h in ("Arm", "Scenes", "Healthy successes", "Missing",
-                                              "Excluded", "Complete")],
-        rows=rows, align="lrrrrl")
+                                              "Excluded", "Errored", "Incomplete tasks",
+                                              "Complete")],
+        rows=rows, align="lrrrrrll")
 
 
 def route_table(records: Sequence, arms: Sequence[str] | None = None, *,

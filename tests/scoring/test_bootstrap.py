@@ -123,3 +123,18 @@ def test_category_interval_and_errors(random_records):
         paired_bootstrap(o, n_resamples=0)
     with pytest.raises(ValueError, match=r"level must lie in \(0, 1\)"):
         paired_bootstrap(o, level=95)
+
+
+def test_an_unmeasured_task_is_left_out_of_the_resampled_means_not_scored_zero(random_records):
+    # Every healthy rollout of t0 errored: its S_j has no value on any resample, so S_MAIL's
+    # point estimate and every replicate average the other three tasks (as `score` does).
+    recs = random_records(["a"], INFO, seed=5)
+    recs = [r.model_copy(update={"status": "errored", "success": False})
+            if r.task == "t0" else r for r in recs if r.task != "t0" or r.cell is None]
+    o = collect_outcomes(recs, INFO)
+    s = score(o, warn=False)["a"]
+    assert s.tasks["t0"].S is None and s.s_mail is not None
+    boot = paired_bootstrap(o, n_resamples=200, seed=0)
+    assert boot.interval("a").estimate == pytest.approx(s.s_mail, abs=1e-12)
+    assert np.isnan(boot.s_task[0, :, 0]).all()
+    assert np.allclose(boot.s_mail[0], boot.s_task[0, :, 1:].mean(axis=1))

@@ -52,8 +52,11 @@ def test_report_markdown(store_path, capsys):
     assert ("| base | 0.250 | 0.250 | 0.250 | 0.250 | 0.250 | 0.250 | 0.250 | 0.250 | 0.250 | "
             "0.250 | **0.250** |") in out
     # mint PickPlaceCan: W30 excludes scene 2 (3/3); B60 misses scene 3 → 3/4 as a lower bound
-    assert "| PickPlaceCan | 4 | 1.00† | 1.00 |" in out and "| 0.75 | 0.975 |" in out
-    assert "incomplete coverage, 1 rollout(s) missing" in err
+    # … and both mark the task (and every mean over it, S_MAIL included) as incomplete: "*"
+    assert "| PickPlaceCan | 4 | 1.00†* | 1.00 |" in out and "| 0.75* | 0.975* |" in out
+    assert "| mint | 0.750 | 1.000* |" in out and "| **0.962*** |" in out
+    assert "| mint | 8 | 6 | 1 | 1 | 1 | PickPlaceCan | no |" in out  # coverage: not complete
+    assert "INCOMPLETE run — PickPlaceCan (1 missing; 1 errored)" in err
     assert "| mint | PickPlaceCan | 2 | W30 | 0 | errored | GL lost |" in out
     assert "**Bootstrap 95% intervals." in out and "| base − mint |" in out
     assert out.index("| mint | 0.") < out.index("| base | 0.")  # arms-file order

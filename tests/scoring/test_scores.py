@@ -106,7 +106,11 @@ def test_errored_and_audit_failed_rollouts_are_excluded_not_failures(rollouts):
     assert ex == {(0, "W30", "errored"), (0, "T30", "audit_failed"), (3, "H", "errored")}
     reasons = {e.column: e.reason for e in s.excluded}
     assert reasons["W30"] == "policy server died" and "divergence at step 3" in reasons["T30"]
-    assert s.complete  # excluded rollouts exist: coverage is complete
+    # errored rollouts are excluded, not failures, but the run is not complete until they are
+    # retried; an audit failure alone is a protocol outcome
+    assert not s.complete and s.incomplete_tasks == ("A",) and a.n_errored == 2
+    assert a.errored == {"H": 1, "W30": 1} and not a.column_complete("W30")
+    assert a.column_complete("W45") and a.S is not None
     assert any("excluded" in w for w in s.warnings)
 
 
@@ -114,7 +118,7 @@ def test_missing_rollouts_are_incomplete_coverage_not_rescored(rollouts):
     cells = {c: v + [None] for c, v in A_CELLS.items()}
     cells["W30"] = [None, T, F, None]              # scene 0's W30 rollout never ran
     recs = rollouts("arm", "A", [T, T, None, F], cells)  # scene 2 has no healthy rollout
-    with pytest.warns(CoverageWarning, match="incomplete coverage.*lower bounds"):
+    with pytest.warns(CoverageWarning, match="INCOMPLETE run — A \\(2 missing\\).*lower bounds"):
         s = score(recs, {"A": INFO["A"]})["arm"]
     a = s.tasks["A"]
     assert a.H == pytest.approx(2 / 4)             # n_j stays the suite's 4, not 3 found

@@ -5,9 +5,11 @@ import io
 
 import pytest
 
-from mail_sdk.scoring import (category_table, ci_table, collect_outcomes, condition_ci_table,
+from mail_sdk.scoring import (CoverageWarning, category_table, ci_table, collect_outcomes,
+                              condition_ci_table, coverage_table,
                               excluded_table, ladder_table, main_table, paired_bootstrap, score,
                               task_table)
+from mail_sdk.scoring.scores import CELL_NAMES
 from mail_sdk.scoring.tables import Table, interval, latex_escape, num, signed, text
 
 T, F = True, False
@@ -48,9 +50,9 @@ def test_main_table_rows_and_formats(hand):
     md = t.to_markdown()
     # Hand case (test_scores): H = 0.375, W30 = (2/3)/2, W45 = 0.5, …, S_MAIL = 0.2875 (bold).
     assert ("| base | 0.375 | 0.333 | 0.500 | 0.500 | 0.167 | 0.333 | 0.500 | 0.000 | 0.000 "
-            "| 0.167 | **0.288** |") in md  # 0.2875 rounds half up, as by hand
+            "| 0.167 | **0.287** |") in md  # Python's rounding of 0.2875 (binary 0.28749…)
     # mint: H = (0.75 + 0.5)/2; every M_c = 1; S_A = (0.75 + 9)/10, S_B = (0.5 + 9)/10
-    assert "| mint | 0.625 | 1.000 |" in md and "**0.963** |" in md
+    assert "| mint | 0.625 | 1.000 |" in md and "**0.962** |" in md
     tex = t.to_latex()
     assert r"\toprule" in tex and r"\bottomrule" in tex and r"\midrule" in tex
     assert (r"\multicolumn{3}{c}{Wrist missing} & \multicolumn{3}{c}{Third-person missing} & "
@@ -59,12 +61,12 @@ def test_main_table_rows_and_formats(hand):
     assert r"\begin{tabular}{lc ccc ccc ccc c}" in tex
     assert r"Policy & $H$ & W30 & W45 & W60 & T30 & T45 & T60 & B30 & B45 & B60 & " \
            r"$S_{\mathrm{MAIL}}$ \\" in tex
-    assert r"mint & 0.625 & 1.000 & 1.000" in tex and r"\textbf{0.963} \\" in tex
+    assert r"mint & 0.625 & 1.000 & 1.000" in tex and r"\textbf{0.962} \\" in tex
     assert tex.count("{") == tex.count("}")
     h = t.to_html()
-    assert '<th class="group" colspan="3">Wrist missing</th>' in h and "<b>0.963</b>" in h
+    assert '<th class="group" colspan="3">Wrist missing</th>' in h and "<b>0.962</b>" in h
     rows = list(csv.reader(io.StringIO(t.to_csv())))
-    assert rows[0][0] == "Policy" and rows[1][-1] == "0.288" and len(rows) == 3
+    assert rows[0][0] == "Policy" and rows[1][-1] == "0.287" and len(rows) == 3
 
 
 def test_task_table_na_mean_row_and_dagger(hand, rollouts):
@@ -74,15 +76,17 @@ def test_task_table_na_mean_row_and_dagger(hand, rollouts):
     assert ("| A | 3/4 | 0.67 | 1.00 | 1.00 | 0.33 | 0.67 | 1.00 | 0.00 | 0.00 | 0.33 | 0.575 |"
             in md)
     assert "| B | 0/2 | n/a | n/a | n/a | n/a | n/a | n/a | n/a | n/a | n/a | 0.000 |" in md
-    assert "| Mean over 2 tasks | 3/6 | 0.333 | 0.500 |" in md and "**0.288** |" in md
+    assert "| Mean over 2 tasks | 3/6 | 0.333 | 0.500 |" in md and "**0.287** |" in md
     assert "n/a marks a task without healthy success" in t.caption
     assert r"\midrule" + "\nMean over 2 tasks & 3/6 &" in t.to_latex()
     cells = {c: v + [None] for c, v in A_CELLS.items()}
     cells["W30"] = ["errored", T, F, None]
     s = score(rollouts("x", "A", [T, T, T, F], cells) + rollouts("x", "B", [F, F]), INFO)["x"]
     md2 = task_table(s).to_markdown()
-    assert "| A | 3/4 | 0.50† | 1.00 |" in md2 and "† the cell's denominator excludes" in md2
-    assert r"0.50$^\dagger$" in task_table(s).to_latex()
+    # an errored rollout: excluded (†) and the run is incomplete (*) until it is retried
+    assert "| A | 3/4 | 0.50†* | 1.00 |" in md2 and "† the cell's denominator excludes" in md2
+    assert "| 0.33 | 0.558* |" in md2 and "INCOMPLETE run" in md2
+    assert r"0.50$^\dagger$$^{*}$" in task_table(s).to_latex()
     assert "| x | A | 0 | W30 | 0 | errored | policy server died |" in \
         excluded_table([s]).to_markdown()
 
@@ -103,7 +107,8 @@ def test_category_table_delta_bold_and_paper_order(hand):
     lines = [ln for ln in md.splitlines() if ln.startswith("| ")]
     # Paper order (App. C): pick-and-place before fixtures & navigation; arm named once.
     assert lines[1].startswith("| base | pick-and-place | **0.750** | 0.667 |")  # tie: both bold
-    assert lines[2].startswith("|  | fixtures & navigation | 0.000 | 0.000 |")
+    # no healthy success in the category: its cells are n/a, as in the per-task table
+    assert lines[2].startswith("|  | fixtures & navigation | 0.000 | n/a |")
     assert lines[1].endswith("| 0.575 | - |")         # the base row's Δ is "-"
     # mint pick-and-place: S = (0.75 + 9)/10 = 0.975 vs 0.575 → Δ = +0.400; bold: best arm.
     assert lines[3].startswith("| mint | pick-and-place | **0.750** | **1.000** |")
@@ -120,9 +125,9 @@ def test_category_table_delta_bold_and_paper_order(hand):
 def test_ladder_delta_to_row_above(hand):
     t = ladder_table([hand["base"], hand["mint"]])
     rows = [ln for ln in t.to_markdown().splitlines() if ln.startswith("| ")]
-    assert rows[1].endswith("| **0.288** |  |")
+    assert rows[1].endswith("| **0.287** |  |")
     d = hand["mint"].s_mail - hand["base"].s_mail
-    assert d == pytest.approx(0.675) and rows[2].endswith("| **0.963** | +0.675 |")
+    assert d == pytest.approx(0.675) and rows[2].endswith("| **0.962** | +0.675 |")
 
 
 def test_ci_tables(hand, rollouts):
@@ -135,7 +140,7 @@ def test_ci_tables(hand, rollouts):
     t = ci_table(boot, [("mint", "base")])
     md = t.to_markdown()
     iv = boot.interval("base")
-    assert f"| base | 0.288 | [{iv.low:.3f}, {iv.high:.3f}] | mint − base | +0.675 |" in md
+    assert f"| base | 0.287 | [{iv.low:.3f}, {iv.high:.3f}] | mint − base | +0.675 |" in md
     assert "|  |  |  |" in md  # the second arm row has no comparison beside it
     tex = t.to_latex()
     assert r"mint $-$ base & $+0.675$ & $[" in tex and r"95\% interval" in tex
@@ -223,3 +228,73 @@ def test_route_table_accounts_served_withdrawn_generations_and_cost():
     assert row[9] == "60.0" and row[10] == "20.0"  # ms per served query; policy ms per query
     assert route_table(recs[3:], ["base", "mint"]) is None
     assert "Route accounting" in t.to_markdown() and t.render("latex")
+
+
+def test_every_printed_per_task_number_is_the_papers(paper_run):
+    # Tables 9-12 print M_{c,j} to 2 decimals and S_j to 3 with Python's rounding (round-half-
+    # even on the binary value: 20/32 = 0.625 → 0.62); every printed number must match.
+    recs, info, rows = paper_run
+    scores = score(recs, info)
+    n = 0
+    for r in rows:
+        t = task_table(scores[r["arm"]])
+        row = next(x for x in t.rows if x[0].plain() == r["task"])
+        assert [c.plain() for c in row[1:]] == [r["n_healthy"]] + [r[c] for c in CELL_NAMES] \
+            + [r["S_j"]], (r["arm"], r["task"])
+        n += 10
+    assert n == 720 and num(20 / 32, 2).plain() == "0.62" and num(0.2875).plain() == "0.287"
+
+
+def test_fully_errored_task_marks_the_task_and_s_mail_incomplete(paper_run):
+    # Issue 20: every rollout of one task errors. It must not score 0 (S_MAIL 0.2574 → 0.241)
+    # nor leave the report "complete": S_MAIL averages the other 17 tasks and is marked.
+    recs, info, _ = paper_run
+    arm, task = "pi0.5", "CloseFridge"
+    # Every healthy rollout errored, so no fault rollout of the task was ever run.
+    bad = [r.model_copy(update={"status": "errored", "success": False, "error": "GL lost"})
+           if (r.arm, r.task) == (arm, task) else r for r in recs
+           if (r.arm, r.task) != (arm, task) or r.cell is None]
+    full = score(recs, info)[arm]
+    with pytest.warns(CoverageWarning, match=r"INCOMPLETE run — CloseFridge \(50 errored; no "
+                                             r"value for H\b.*S_MAIL averages 17 of 18 tasks"):
+        s = score(bad, info)[arm]
+    t = s.tasks[task]
+    assert t.S is None and t.H is None and t.unmeasured == ("H",) and not s.complete
+    others = [x.S for k, x in full.tasks.items() if k != task]
+    assert s.s_mail == pytest.approx(sum(others) / 17) and f"{s.s_mail:.3f}" != "0.241"
+    md = main_table([s]).to_markdown()
+    assert f"| **{s.s_mail:.3f}*** |" in md and "INCOMPLETE run" in md
+    per_task = task_table(s).to_markdown()
+    assert "| CloseFridge | 0* | err* | err* | err* | err* | err* | err* | err* | err* | err* | " \
+           "err* |" in per_task
+    cov = coverage_table([s]).to_markdown()
+    assert "| CloseFridge | no |" in cov and "| yes |" not in cov
+
+
+def test_fully_errored_cell_adds_nothing_and_prints_err(rollouts):
+    cells = {c: v + [None] for c, v in A_CELLS.items()}
+    cells["W45"] = ["errored", "errored", "errored", None]
+    s = score(rollouts("x", "A", [T, T, T, F], cells), {"A": INFO["A"]}, warn=False)["x"]
+    a = s.tasks["A"]
+    assert a.M["W45"] is None and a.unmeasured == ("W45",) and a.S is None and s.s_mail is None
+    md = task_table(s).to_markdown()
+    assert "| A | 3 | 0.67 | err* | 1.00 |" in md and "| 0.33 | err* |" in md
+    assert "| x | 0.750 | 0.667 | err* | 1.000 |" in main_table([s]).to_markdown()
+
+
+def test_main_table_prints_na_where_the_task_table_does(rollouts):
+    # No task has a healthy success: every cell is n/a in both tables (S_MAIL is 0, §3.2).
+    s = score(rollouts("x", "B", [F, F]), {"B": INFO["B"]})["x"]
+    main = main_table([s]).to_markdown()
+    assert "| x | 0.000 | n/a | n/a | n/a | n/a | n/a | n/a | n/a | n/a | n/a | **0.000** |" in main
+    assert "| B | 0 | n/a |" in task_table(s).to_markdown()
+
+
+def test_heatmap_prints_what_the_table_prints(paper_run):
+    from mail_sdk.scoring.plots import heatmap
+
+    recs, info, _ = paper_run
+    s = score(recs, info)["pi0.5"]
+    labels = [x.get_text() for x in heatmap(s).axes[0].texts]
+    table = [c.plain() for row in task_table(s).rows[:-1] for c in row[2:11]]
+    assert labels == table and "0.62" in labels
