@@ -6,6 +6,14 @@ state and with the same seed, one fault rollout per cell — W/T/B × f ∈ {0.3
 onset T_f = min(T_max − 1, ⌊f·T_healthy + 0.5⌋) (eq. 1) — and any auxiliary schedules.
 Every fault rollout's pre-onset prefix is audited against the healthy one.
 
+An auxiliary schedule with an absolute onset (``@s40``) needs no T_healthy and also runs on
+scenes whose healthy rollout failed. **Smoke mode** (``smoke_t_healthy``, ``mail run
+--smoke-t-healthy N``) bypasses the rule that conditions the cells on a healthy success (eq. 2):
+a scene whose healthy rollout failed still gets its nine fault rollouts, with onsets from the
+assumed completion step N (eq. 1), so a policy that cannot solve a task yet can exercise its
+missing-camera path. Those rollouts are stored under ``smoke@T<N>/<cell>`` fault keys: they are
+never returned by ``ResultsStore.rollouts()`` and never enter a score; reports list them apart.
+
 A run is a function of what the store already holds: re-running the same command skips
 every recorded rollout and continues; killing it at any moment loses only rollouts in flight.
 """
@@ -31,7 +39,24 @@ from .execution import Executor, make_executor
 from .faults import FaultSchedule
 from .store import ResultsStore
 
-__all__ = ["BenchConfig", "RunSummary", "run_bench", "plan_units", "BenchError"]
+__all__ = ["BenchConfig", "RunSummary", "run_bench", "plan_units", "BenchError", "SMOKE",
+           "smoke_fault", "parse_smoke"]
+
+SMOKE = "smoke@T"
+"""Fault-key prefix of smoke rollouts: ``smoke@T<assumed T_healthy>/<cell or schedule>``."""
+
+
+def smoke_fault(t_healthy: int, label: str) -> str:
+    """The store's fault key of a smoke rollout of ``label`` (a cell name or a schedule)."""
+    return f"{SMOKE}{t_healthy}/{label}"
+
+
+def parse_smoke(fault: str) -> tuple[int, str] | None:
+    """(assumed T_healthy, label) of a smoke fault key; None for any other key."""
+    if not fault.startswith(SMOKE):
+        return None
+    t, _, label = fault[len(SMOKE):].partition("/")
+    return int(t), label
 
 
 class BenchError(ValueError):
@@ -52,6 +77,8 @@ class BenchConfig(_Model):
         workers: worker processes; ``None`` = number of cores, 0 = this process.
         address: Ray cluster address (``None``: start a local cluster).
         retry_errored: re-run rollouts recorded as errored (e.g. after restarting a server).
+        smoke_t_healthy: smoke mode — give scenes whose healthy rollout failed their fault
+            rollouts anyway, onsets from this assumed completion step (flagged, never scored).
     """
 
     suite: str = "embedded"
@@ -64,6 +91,7 @@ class BenchConfig(_Model):
     workers: int | None = Field(None, ge=0)
     address: str | None = None
     retry_errored: bool = False
+    smoke_t_healthy: int | None = Field(None, ge=1)
 
 
 @dataclass
@@ -74,6 +102,7 @@ class RunSummary:
     errored: list[dict] = field(default_factory=list)
     divergent: list[dict] = field(default_factory=list)
     privileged: list[str] = field(default_factory=list)
+    smoke_t_healthy: int | None = None
     ran: int = 0
     interrupted: bool = False
     wall_s: float = 0.0
@@ -91,7 +120,8 @@ class RunSummary:
 
     def to_json(self) -> dict:
         return {"arms": self.arms, "errored": self.errored, "divergent": self.divergent,
-                "privileged": self.privileged, "ran": self.ran, "interrupted": self.interrupted,
+                "privileged": self.privileged, "smoke_t_healthy": self.smoke_t_healthy,
+                "ran": self.ran, "interrupted": self.interrupted,
                 "wall_s": round(self.wall_s, 3)}
 
     def format(self) -> str:
@@ -104,13 +134,22 @@ class RunSummary:
             lines.append(f"  healthy  {h['success']}/{h['n']} scenes solved"
                          + (f", {h['errored']} errored" if h["errored"] else ""))
             for cell, c in d["cells"].items():
-                extra = "".join(f", {c[k]} {k.replace('_', ' ')}" for k in
-                                ("errored", "audit_failed") if c.get(k))
-                lines.append(f"  {cell:<8} {c['success']}/{c['n']} retained{extra}")
+                lines.append(f"  {cell:<8} {c['success']}/{c['n']} retained{_extra(c)}")
             for name, c in d.get("aux", {}).items():
-                extra = "".join(f", {c[k]} {k.replace('_', ' ')}" for k in
-                                ("errored", "audit_failed") if c.get(k))
-                lines.append(f"  aux {name}: {c['success']}/{c['n']} retained{extra}")
+                lines.append(f"  aux {name}: {c['success']}/{c['n']} retained{_extra(c)}")
+            for name, n in d.get("aux_skipped", {}).items():
+                lines.append(f"  aux {name}: not run on {n} scene(s) whose healthy rollout "
+                             "failed (an onset fraction needs T_healthy; use an absolute onset "
+                             "@sN, or --smoke-t-healthy N)")
+            if d.get("unsolved") and d["cells"]:
+                lines.append(f"  {d['unsolved']} scene(s) without a healthy success have no cell "
+                             "rollouts (eq. 2 conditions on healthy success, §3.2); "
+                             "--smoke-t-healthy N runs them as a smoke test, never scored")
+            if d.get("smoke"):
+                lines.append(f"  SMOKE TEST (failed healthy scenes, assumed T_healthy = "
+                             f"{self.smoke_t_healthy}; not scored):")
+                for name, c in d["smoke"].items():
+                    lines.append(f"    {name:<8} {c['success']}/{c['n']} solved{_extra(c)}")
         if self.divergent:
             lines.append(f"PRE-ONSET DIVERGENCE in {len(self.divergent)} rollout(s) "
                          "(excluded from scores):")
@@ -124,6 +163,11 @@ class RunSummary:
         return "\n".join(lines)
 
 
+def _extra(c: dict) -> str:
+    return "".join(f", {c[k]} {k.replace('_', ' ')}" for k in ("errored", "audit_failed")
+                   if c.get(k))
+
+
 @dataclass
 class _Unit:
     """One (arm, task, scene): its healthy rollout and the fault rollouts that follow."""
@@ -134,6 +178,7 @@ class _Unit:
     seed: int
     healthy: tuple | None = None  # (record, actions, Trace) once known
     pending: int = 0
+    smoke: int | None = None  # assumed T_healthy: the healthy rollout failed, smoke mode is on
 
 
 def _git_revision() -> str | None:
@@ -185,16 +230,41 @@ def plan_units(arms: Sequence[Arm], suite, config: BenchConfig) -> tuple[list[_U
 
 
 def _fault_jobs(u: _Unit, config: BenchConfig, suite: str) -> list[RolloutJob]:
+    """The fault rollouts of a unit whose healthy rollout is known (``u.healthy``).
+
+    After a healthy success: the cells and every auxiliary schedule, onsets from T_healthy.
+    After a failure: the schedules with absolute onsets (they need no T_healthy) and, in smoke
+    mode, the cells and the fraction schedules from the assumed T_healthy (``u.smoke``).
+    """
     rec = u.healthy[0]
-    jobs = [RolloutJob(arm=u.arm, suite=suite, task=u.task, scene=u.scene,
-                       condition=c.condition, onset=c.onset, seed=u.seed,
-                       t_healthy=rec.t_healthy) for c in config.cells]
-    for text in tuple(u.arm.faults) + tuple(config.faults):
+    solved = rec.success
+    u.smoke = None if solved else config.smoke_t_healthy
+    t_healthy = rec.t_healthy if solved else u.smoke
+    jobs = [] if t_healthy is None else [
+        RolloutJob(arm=u.arm, suite=suite, task=u.task, scene=u.scene, condition=c.condition,
+                   onset=c.onset, seed=u.seed, t_healthy=t_healthy) for c in config.cells]
+    for text in _schedules(u.arm, config):
         s = FaultSchedule.parse(text)
-        jobs.append(RolloutJob(arm=u.arm, suite=suite, task=u.task, scene=u.scene,
-                               condition=s.condition, onset=s.onset, fault=s.name, seed=u.seed,
-                               t_healthy=rec.t_healthy))
+        if s.onset is None or t_healthy is not None:
+            jobs.append(RolloutJob(arm=u.arm, suite=suite, task=u.task, scene=u.scene,
+                                   condition=s.condition, onset=s.onset, fault=s.name,
+                                   seed=u.seed, t_healthy=None if s.onset is None else t_healthy))
     return jobs
+
+
+def _schedules(arm: Arm, config: BenchConfig) -> tuple[str, ...]:
+    return tuple(arm.faults) + tuple(config.faults)
+
+
+def _store_fault(u: _Unit, job: RolloutJob) -> str:
+    """The store's fault key of a job: its schedule, or a smoke key when its onset was assumed."""
+    if u.smoke is None or job.t_healthy is None:
+        return job.fault
+    return smoke_fault(u.smoke, job.fault or Cell(condition=job.condition, onset=job.onset).name)
+
+
+def _done_key(u: _Unit, job: RolloutJob) -> tuple:
+    return job.key[:6] + (_store_fault(u, job),)
 
 
 def _healthy_job(u: _Unit, suite: str) -> RolloutJob:
@@ -297,11 +367,11 @@ def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
             continue
         h = store.healthy(u.arm.name, u.task.name, u.scene.index, u.seed)
         rec, acts, tr = h
-        if rec.status != "ok" or not rec.success:
+        if rec.status != "ok":
             continue
         u.healthy = (rec, acts, Trace.from_json(tr) if tr else Trace())
         for job in _fault_jobs(u, config, config.suite):
-            st = done.get(job.key)
+            st = done.get(_done_key(u, job))
             if st is None or (st == "errored" and config.retry_errored):
                 ready.append(job)
                 u.pending += 1
@@ -363,13 +433,15 @@ def _finish(store: ResultsStore, run_id: int, u: _Unit, job: RolloutJob, res: Ro
         store.write(rec, actions=res.actions, queries=res.queries, trace=res.trace.to_json(),
                     run_id=run_id, replace_errored=retry)
         bar.update("H", rec.success)
-        if rec.status == "ok" and rec.success:
+        jobs = []
+        if rec.status == "ok":
             u.healthy = (rec, res.actions, res.trace)
             jobs = _fault_jobs(u, config, config.suite)
             u.pending = len(jobs)
             ready.extendleft(reversed(jobs))  # finish scenes first: frees their traces
-        else:
-            bar.shrink(config_faults(u, config))
+        if not jobs:
+            u.healthy = None
+        bar.shrink(config_faults(u, config) - len(jobs))
         return
     h_rec, h_acts, h_trace = u.healthy
     if rec.status == "ok":
@@ -378,9 +450,14 @@ def _finish(store: ResultsStore, run_id: int, u: _Unit, job: RolloutJob, res: Ro
             rec = rec.model_copy(update={
                 "status": "audit_failed", "audit_divergence": a.first_divergence,
                 "error": f"pre-onset divergence at step {a.first_divergence}: {a.what}"})
-    store.write(rec, fault=res.fault, actions=res.actions, queries=res.queries,
+    fault = _store_fault(u, job)
+    if fault != res.fault:  # a smoke rollout: flagged in the key and in its statistics
+        rec = rec.model_copy(update={"stats": {**rec.stats, "fault": fault,
+                                               "smoke_t_healthy": u.smoke}})
+    store.write(rec, fault=fault, actions=res.actions, queries=res.queries,
                 trace=res.trace.to_json(), run_id=run_id, replace_errored=retry)
-    bar.update(_label(job), rec.success and rec.status == "ok")
+    bar.update("smoke" if fault != res.fault else _label(job),
+               rec.success and rec.status == "ok")
     u.pending -= 1
     if u.pending <= 0:
         u.healthy = None
@@ -400,7 +477,7 @@ def _summarize(store: ResultsStore, arms: Sequence[Arm], config: BenchConfig,
     for arm in names:
         d = {"H": {"n": 0, "success": 0, "errored": 0},
              "cells": {c.name: {"n": 0, "success": 0, "errored": 0, "audit_failed": 0}
-                       for c in config.cells}, "aux": {}}
+                       for c in config.cells}, "aux": {}, "smoke": {}}
         summary.arms[arm] = d
     for r in recs:
         d = summary.arms[r.arm]
@@ -419,9 +496,23 @@ def _summarize(store: ResultsStore, arms: Sequence[Arm], config: BenchConfig,
             c["errored"] += int(r.status == "errored")
             c["audit_failed"] += int(r.status == "audit_failed")
         _collect_problems(summary, r, label)
+    for arm in arms:  # say why fault rollouts did not run, never just "0 rollouts run"
+        d = summary.arms[arm.name]
+        failed = sum(1 for r in recs if r.arm == arm.name and r.cell is None
+                     and r.status == "ok" and not r.success)
+        if failed and config.smoke_t_healthy is None:
+            d["unsolved"] = failed
+            relative = [f for f in _schedules(arm, config)
+                        if FaultSchedule.parse(f).onset is not None]
+            if relative:
+                d["aux_skipped"] = {FaultSchedule.parse(f).name: failed for f in relative}
     for f, r in aux:
-        c = summary.arms[r.arm]["aux"].setdefault(f, {"n": 0, "success": 0, "errored": 0,
-                                                      "audit_failed": 0})
+        smoke = parse_smoke(f)
+        if smoke is not None:
+            summary.smoke_t_healthy = smoke[0]
+        group = summary.arms[r.arm]["smoke" if smoke else "aux"]
+        c = group.setdefault(smoke[1] if smoke else f,
+                             {"n": 0, "success": 0, "errored": 0, "audit_failed": 0})
         c["n"] += 1
         c["success"] += int(r.status == "ok" and r.success)
         c["errored"] += int(r.status == "errored")

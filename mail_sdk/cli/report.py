@@ -97,11 +97,15 @@ def run(args) -> int:
 
     store = open_store(args.store)
     records = store.rollouts()  # all arms: an unknown --arms name is reported against them
+    aux = store.aux_rollouts()  # auxiliary and smoke rollouts: shown apart, never scored
     if args.run_seed is not None:
         from ..bench.engine import policy_seed
 
-        records = [r for r in records
-                   if r.seed == policy_seed(args.run_seed, r.task, r.scene)]
+        def of_run(r) -> bool:
+            return r.seed == policy_seed(args.run_seed, r.task, r.scene)
+
+        records = [r for r in records if of_run(r)]
+        aux = [(f, r) for f, r in aux if of_run(r)]
     if args.format in ("csv", "parquet"):
         if args.arms:
             known = {r.arm for r in records}
@@ -134,7 +138,8 @@ def run(args) -> int:
         boot = (paired_bootstrap(outcomes, n_resamples=args.resamples, seed=args.seed)
                 if args.resamples > 0 else None)
         tables = build_tables(scores, boot, base=args.base, ladder=args.ladder, pairs=pairs,
-                              per_task=not args.no_tasks, records=records)
+                              per_task=not args.no_tasks, records=records,
+                              aux=aux)
     except ValueError as e:
         raise SystemExit(f"mail report: {e}") from None
     for s in scores.values():

@@ -32,6 +32,10 @@ def add_parser(sub) -> None:
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument("--address", help="Ray cluster address (default: start a local cluster)")
     p.add_argument("--store", help="results file (default: runs/<ARMS_FILE stem>-<suite>.sqlite)")
+    p.add_argument("--smoke-t-healthy", type=int, metavar="N",
+                   help="smoke test: scenes whose healthy rollout failed still get their fault "
+                        "rollouts, onsets from an assumed completion step N (eq. 1); flagged in "
+                        "the store, never scored (bypasses eq. 2's healthy-success rule)")
     p.add_argument("--retry-errored", action="store_true",
                    help="re-run rollouts recorded as errored (e.g. after a server restart)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -72,7 +76,7 @@ def run(args) -> int:
             suite=args.suite, scenes=args.scenes, cells=_cells(args.cells), faults=faults,
             tasks=tuple(t.strip() for t in args.tasks.split(",")) if args.tasks else None,
             seed=args.seed, backend=args.backend, workers=args.workers, address=args.address,
-            retry_errored=args.retry_errored)
+            retry_errored=args.retry_errored, smoke_t_healthy=args.smoke_t_healthy)
         store_path = Path(args.store or f"runs/{Path(args.arms_file).stem}-{args.suite}.sqlite")
         with ResultsStore(store_path) as store:
             summary = run_bench(arms, store, config, manager=get_manager(),

@@ -13,8 +13,9 @@ from typing import Any, Mapping, Sequence
 
 from .bootstrap import BootstrapResult
 from .scores import ArmScore
-from .tables import (Table, category_table, ci_table, condition_ci_table, coverage_table, route_table,
-                     excluded_table, ladder_table, main_table, task_table)
+from .tables import (Table, category_table, ci_table, condition_ci_table, coverage_table,
+                     diagnostic_table, excluded_table, ladder_table, main_table, route_table,
+                     task_table)
 
 __all__ = ["default_pairs", "build_tables", "render_tables", "summary_figures", "html_report"]
 
@@ -39,6 +40,7 @@ def build_tables(
     pairs: Sequence[tuple[str, str]] | None = None,
     per_task: bool = True,
     records: Sequence | None = None,
+    aux: Sequence[tuple[str, Any]] = (),
 ) -> dict[str, Table]:
     """The report's tables by name, in print order.
 
@@ -50,6 +52,7 @@ def build_tables(
         pairs: explicit (arm, base) comparisons; default ``default_pairs``.
         per_task: add one per-task table per arm (Tables 9–12).
         records: the rollouts; adds the route accounting when some arm ran a route.
+        aux: ``ResultsStore.aux_rollouts()``: adds the diagnostic (never scored) rollouts.
     """
     arms = list(scores.values()) if isinstance(scores, Mapping) else list(scores)
     names = [s.arm for s in arms]
@@ -77,6 +80,9 @@ def build_tables(
     if any(s.excluded for s in arms):
         out["excluded"] = excluded_table(arms)
     out["coverage"] = coverage_table(arms)
+    diagnostic = diagnostic_table(aux, names)
+    if diagnostic is not None:
+        out["diagnostic"] = diagnostic
     return out
 
 
@@ -184,7 +190,8 @@ def html_report(
             parts.append(_figure_html(png_bytes(heatmap(scores[arm])),
                                       f"M_c,j per task and cell for {arm}."))
     for key, heading in (("routes", "Route accounting (App. F)"),
-                         ("excluded", "Excluded rollouts"), ("coverage", "Coverage")):
+                         ("excluded", "Excluded rollouts"), ("coverage", "Coverage"),
+                         ("diagnostic", "Diagnostic rollouts (not scored)")):
         if key in tables:
             parts.append(f"<h2>{heading}</h2>")
             parts.append(tables[key].to_html())

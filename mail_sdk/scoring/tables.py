@@ -13,6 +13,7 @@ paper). A value computed from an incomplete run (missing or errored rollouts) ca
 * ``ci_table``, ``condition_ci_table`` — Table 8: bootstrap intervals, paired differences.
 * ``task_table``      — Tables 9–12: per task × per cell with N^H_j, S_j, mean row.
 * ``excluded_table``, ``coverage_table`` — what was left out, and why.
+* ``diagnostic_table`` — auxiliary-operator and smoke-test rollouts, never scored.
 * ``route_table``     — App. F's compute accounting: per arm and cell, how often a route
   served the lost view, withdrawals and the failed check, generations, predictor time.
 """
@@ -35,7 +36,7 @@ __all__ = [
     "Fmt", "Table", "GROUPS", "shown", "shown_delta", "num", "signed", "interval", "text", "blank",
     "main_table", "category_table", "ladder_table", "ci_table", "condition_ci_table",
     "task_table", "excluded_table", "coverage_table", "ordered_categories", "latex_escape",
-    "latex_prose", "route_table",
+    "latex_prose", "route_table", "diagnostic_table",
 ]
 
 GROUPS = (("Wrist missing", CELL_NAMES[0:3]), ("Third-person missing", CELL_NAMES[3:6]),
@@ -638,6 +639,38 @@ def coverage_table(scores: Sequence[ArmScore], *, label: str = "tab:mail-coverag
                                               "Excluded", "Errored", "Incomplete tasks",
                                               "Complete")],
         rows=rows, align="lrrrrrll")
+
+
+def diagnostic_table(aux: Sequence[tuple[str, object]], arms: Sequence[str] | None = None, *,
+                     label: str = "tab:mail-diagnostic") -> Table | None:
+    """Rollouts that are not part of any score, by arm and schedule: auxiliary fault operators
+    (App. A) and smoke-test rollouts (``mail run --smoke-t-healthy``: cells of scenes without a
+    healthy success, onsets from an assumed T_healthy). ``aux``: ``ResultsStore.aux_rollouts()``.
+    Returns None when there are none."""
+    from ..bench.protocol import parse_smoke
+
+    acc: dict[tuple[str, str, str], collections.Counter] = {}
+    for fault, r in aux:
+        if arms and r.arm not in arms:
+            continue
+        smoke = parse_smoke(fault)
+        kind = f"SMOKE (T_healthy := {smoke[0]})" if smoke else "auxiliary"
+        c = acc.setdefault((r.arm, kind, smoke[1] if smoke else fault), collections.Counter())
+        c["n"] += 1
+        c["success"] += r.status == "ok" and r.success
+        c[r.status] += 1
+    if not acc:
+        return None
+    rows = [[text(arm), text(kind), text(name), text(str(c["n"])), text(str(c["success"])),
+             text(str(c["errored"])), text(str(c["audit_failed"]))]
+            for (arm, kind, name), c in acc.items()]
+    return Table(
+        caption="Diagnostic rollouts, NOT part of any score: auxiliary fault operators, and "
+                "smoke-test rollouts of scenes whose healthy rollout failed (eq. 2 scores cells "
+                "on healthy-solved scenes only; their onsets come from an assumed T_healthy).",
+        label=label, header=[_h(h) for h in ("Arm", "Kind", "Cell / schedule", "Rollouts",
+                                              "Solved", "Errored", "Audit failed")],
+        rows=rows, align="lllrrrr")
 
 
 def route_table(records: Sequence, arms: Sequence[str] | None = None, *,

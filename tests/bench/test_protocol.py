@@ -139,3 +139,60 @@ def test_local_pool_gives_the_same_outcomes_as_in_process(toy, kit, tmp_path):
         for r in serial:
             assert np.array_equal(a.actions(r.key), b.actions(r.key))
             assert kit.strip(a.queries(r.key)) == kit.strip(b.queries(r.key))
+
+
+def test_smoke_mode_runs_the_cells_of_a_policy_that_never_succeeds_and_never_scores_them(
+        toy, kit, tmp_path):
+    # gain 1e6: the servo barely moves, so no healthy rollout succeeds and, by eq. 2's rule
+    # (§3.2), no scene gets a cell. Smoke mode runs the nine cells anyway from an assumed
+    # T_healthy (eq. 1), stored under flagged keys that never reach a score.
+    from mail_sdk.bench.protocol import parse_smoke
+    from mail_sdk.scoring import score
+
+    arms = [kit.arm("never", config={"gain": 1e6})]
+    path = tmp_path / "s.sqlite"
+    s, recs, aux = run(toy, path, arms, tasks=("reach-low",), scenes=2)
+    assert [r.success for r in recs] == [False, False] and aux == [] and s.ran == 2
+    assert "no cell rollouts (eq. 2 conditions on healthy success" in s.format()
+    s, recs, aux = run(toy, path, arms, tasks=("reach-low",), scenes=2, smoke_t_healthy=20)
+    assert s.ran == 2 * 9 and len(recs) == 2  # rollouts() holds no smoke rollout
+    assert sorted(parse_smoke(f)[1] for f, r in aux if r.scene == 0) == sorted(
+        c.name for c in CELLS)
+    for f, r in aux:
+        assert parse_smoke(f)[0] == 20 and r.stats["smoke_t_healthy"] == 20
+        assert r.stats["fault"] == f and r.status == "ok" and r.t_healthy == 20
+        assert r.t_f == onset_step(r.onset, 20, 23)  # eq. 1 from the assumed completion step
+    assert "SMOKE TEST" in s.format() and "not scored" in s.format()
+    assert set(s.arms["never"]["smoke"]) == {c.name for c in CELLS}
+    sc = score(recs + [r for _, r in aux], {"reach-low": {"n_scenes": 2}}, warn=False)["never"]
+    assert sc.s_mail == 0.0 and all(m is None for m in sc.M.values())
+    s, _, _ = run(toy, path, arms, tasks=("reach-low",), scenes=2, smoke_t_healthy=20)
+    assert s.ran == 0  # resumable like any other rollout
+
+
+def test_absolute_onset_schedules_run_without_a_healthy_success(toy, kit, tmp_path):
+    arms = [kit.arm("never", config={"gain": 1e6})]
+    s, recs, aux = run(toy, tmp_path / "a.sqlite", arms, tasks=("reach-low",), scenes=2,
+                       cells=(), faults=("missing:wrist@s10", "blackout:all@0.3"))
+    assert not any(r.success for r in recs)
+    assert sorted((f, r.scene) for f, r in aux) == [("missing:wrist@s10", 0),
+                                                    ("missing:wrist@s10", 1)]
+    assert all(r.t_f == 10 and r.t_healthy is None for _, r in aux)
+    # the fraction schedule could not run: the summary says why instead of a silent 0
+    assert "aux blackout:all@0.30: not run on 2 scene(s) whose healthy rollout failed" \
+        in s.format()
+
+
+def test_report_shows_smoke_rollouts_apart_and_scores_without_them(toy, kit, tmp_path, capsys):
+    from mail_sdk.cli import main
+
+    path = tmp_path / "s.sqlite"
+    run(toy, path, [kit.arm("never", config={"gain": 1e6})], tasks=("reach-low",), scenes=2,
+        smoke_t_healthy=20, faults=("missing:wrist@s10",))
+    assert main(["report", str(path), "--resamples", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "| never | 0.000 | n/a | n/a | n/a | n/a | n/a | n/a | n/a | n/a | n/a | " \
+           "**0.000** |" in out  # the smoke rollouts' successes count nowhere
+    assert "Diagnostic rollouts, NOT part of any score" in out
+    assert "| never | SMOKE (T_healthy := 20) | W30 | 2 |" in out
+    assert "| never | auxiliary | missing:wrist@s10 | 2 |" in out
