@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import keyword
 import sys
 
-# Subcommand modules, in the order ``mail --help`` lists them.
-COMMANDS = ["demo", "plugins", "check", "serve", "run", "report", "video", "demos", "train", "scenes"]
+# Subcommands, in the order ``mail --help`` lists them; each is the module of that name
+# (a Python keyword gets a trailing underscore: ``import`` lives in ``import_.py``).
+COMMANDS = ["demo", "plugins", "check", "serve", "run", "report", "import", "video", "demos",
+            "train", "scenes"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -15,7 +18,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="mail", description="MAIL-Bench and MINT: VLA policies under mid-task camera loss.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
-        importlib.import_module(f"mail_sdk.cli.{name}").add_parser(sub)
+        module = f"{name}_" if keyword.iskeyword(name) else name
+        importlib.import_module(f"mail_sdk.cli.{module}").add_parser(sub)
     return parser
 
 

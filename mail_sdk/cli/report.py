@@ -1,7 +1,7 @@
 """``mail report STORE [--arms …] [--base ARM] [--format md|html|latex|csv|parquet]``.
 
 Scores a results store (eq. 2), bootstraps intervals (Table 8) and prints the paper's tables.
-``csv`` / ``parquet`` export the raw rollouts instead.
+``csv`` / ``parquet`` export the raw rollouts instead, in a form ``mail import`` reads back.
 """
 
 from __future__ import annotations
@@ -113,14 +113,18 @@ def run(args) -> int:
             if unknown:
                 raise SystemExit(f"mail report: arm(s) {', '.join(map(repr, unknown))} have no "
                                  f"rollouts; arms found: {', '.join(sorted(known)) or '(none)'}")
-            records = [r for r in records if r.arm in set(args.arms)]
+        # In report order, scored rollouts then the rest, with the suite's n_j: `mail import`
+        # of this file reproduces the report.
+        order = {a: i for i, a in enumerate(args.arms or _run_order(store, records))}
+        rows = sorted([("", r) for r in records] + aux, key=lambda p: order.get(p[1].arm, 1e9))
+        rows = [p for p in rows if p[1].arm in order]
         if args.format == "parquet":
             if not args.output:
                 raise SystemExit("mail report: --format parquet needs -o PATH")
-            n = write_parquet(records, args.output)
+            n = write_parquet(rows, args.output, store.suite_info())
             print(f"wrote {n} rollouts to {args.output}", file=sys.stderr)
         else:
-            _emit(rollouts_csv(records), args.output)
+            _emit(rollouts_csv(rows, suite_info=store.suite_info()), args.output)
         return 0
     arms = args.arms or _run_order(store, records)
     try:

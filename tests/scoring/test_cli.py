@@ -133,3 +133,70 @@ def test_report_picks_one_run_seed(tmp_path, rollouts, capsys):
         main(["report", str(path), "--resamples", "0"])
     assert main(["report", str(path), "--resamples", "0", "--run-seed", "1", "--no-tasks"]) == 0
     assert "| a | 0.750 |" in capsys.readouterr().out  # run 1: 3 of 4 scenes healthy
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_import_of_the_report_export_reproduces_the_report(store_path, tmp_path, capsys, fmt):
+    # Issue 20: `mail report --format csv` → `mail import` into a fresh store → same tables.
+    report = ["--resamples", "300", "--seed", "3"]
+    assert main(["report", str(store_path), *report]) == 0
+    before_md = capsys.readouterr().out
+    assert main(["report", str(store_path), "--format", "latex", *report]) == 0
+    before_tex = capsys.readouterr().out
+    export = tmp_path / f"out.{fmt}"
+    assert main(["report", str(store_path), "--format", fmt, "-o", str(export)]) == 0
+    fresh = tmp_path / "fresh.sqlite"
+    assert main(["import", str(export), "--store", str(fresh)]) == 0
+    assert "imported 87 rollouts of 2 arm(s) and 2 task(s)" in capsys.readouterr().err
+    assert main(["report", str(fresh), *report]) == 0
+    assert capsys.readouterr().out == before_md
+    assert main(["report", str(fresh), "--format", "latex", *report]) == 0
+    assert capsys.readouterr().out == before_tex
+    if fmt == "csv":  # and the export of the imported store is the same file
+        assert main(["report", str(fresh), "--format", "csv"]) == 0
+        assert capsys.readouterr().out == export.read_text()
+    assert main(["import", str(export), "--store", str(fresh)]) == 0  # idempotent
+    assert "imported 0 rollouts" in capsys.readouterr().err
+
+
+def test_import_example_file_and_suite_info(tmp_path, capsys):
+    from pathlib import Path
+
+    example = Path(__file__).parents[2] / "examples" / "results" / "outcomes.csv"
+    store = tmp_path / "ex.sqlite"
+    assert main(["import", str(example), "--store", str(store)]) == 0
+    assert main(["report", str(store), "--resamples", "0", "--no-tasks"]) == 0
+    out = capsys.readouterr().out
+    # The worked example of Tutorial 1 §8 (see the file's comments): H = (2/2 + 1/2)/2,
+    # M_W60 = (1/2 + 1/1)/2, M_B30 = (1/2 + 0/1)/2; S_Lift = S_Door = (1 + 5.5)/10 = 0.65.
+    assert "| my-vla | 0.750 | 1.000 | 1.000 | 0.750 | 0.750 | 0.750 | 0.750 | 0.250 | 0.250 " \
+           "| 0.250 | **0.650** |" in out
+    jsonl = tmp_path / "o.jsonl"
+    jsonl.write_text('{"arm": "x", "task": "t", "scene": 0, "cell": "H", "success": true}\n'
+                     '{"arm": "x", "task": "t", "scene": 0, "cell": "W30", "success": false}\n')
+    info = tmp_path / "suite.yaml"
+    info.write_text("t: {n_scenes: 2, category: demo, horizon: 100}\n")
+    assert main(["import", str(jsonl), "--store", str(tmp_path / "j.sqlite"),
+                 "--suite-info", str(info)]) == 0
+
+
+@pytest.mark.parametrize("body,match", [
+    ("arm,task,scene,cell,success\nx,t,0,H,maybe\n",
+     r"o.csv: row 2: success: expected true or false, got 'maybe'"),
+    ("arm,task,scene,cell,success,n_scenes\nx,t,0,Q30,true,2\n", r"o.csv: row 2: .*Q30"),
+    ("arm,task,scene,cell,success,n_scenes\nx,t,5,H,true,2\n",
+     r"o.csv: row 2: scene 5 is out of range for task 't', which has n_scenes = 2"),
+    ("arm,task,scene,cell,success\nx,t,0,H,true\n",
+     r"o.csv: row 2: task 't' has no n_scenes .*--suite-info"),
+    ("arm,task,cell,success,n_scenes\nx,t,H,true,2\n",
+     r"o.csv: row 2: required column\(s\) scene missing or empty"),
+    ("arm,task,scene,cell,condition,success,n_scenes\nx,t,0,W30,B,true,2\n",
+     r"o.csv: row 2: cell 'W30' disagrees with condition 'B'"),
+])
+def test_import_errors_name_the_row_and_write_nothing(tmp_path, body, match):
+    f = tmp_path / "o.csv"
+    f.write_text(body)
+    store = tmp_path / "s.sqlite"
+    with pytest.raises(SystemExit, match=match):
+        main(["import", str(f), "--store", str(store)])
+    assert not store.exists()  # validated before anything is written
