@@ -61,6 +61,11 @@ def open_store(path: str):
         raise SystemExit(f"mail: cannot open results store {path!r}: {e}") from None
 
 
+def figure_cache(store: str) -> Path:
+    """Where the figures of a store's reports are kept (drawn once per content)."""
+    return Path(store).with_suffix(".figure-cache")
+
+
 def _pairs(specs: list[str] | None) -> list[tuple[str, str]] | None:
     if not specs:
         return None
@@ -149,11 +154,12 @@ def run(args) -> int:
     for s in scores.values():
         for w in s.warnings:
             print(f"warning: {w}", file=sys.stderr)
-    if args.figures:
-        from ..scoring.report import summary_figures
+    from ..scoring.report import FigureCache, summary_figures
 
+    cache = FigureCache(figure_cache(args.store))
+    if args.figures:
         Path(args.figures).mkdir(parents=True, exist_ok=True)
-        for stem, (png, _) in summary_figures(list(scores.values())).items():
+        for stem, (png, _) in summary_figures(list(scores.values()), cache).items():
             path = Path(args.figures) / f"{args.figure_prefix}-{stem}.png"
             path.write_bytes(png)
             print(f"wrote {path}", file=sys.stderr)
@@ -162,7 +168,7 @@ def run(args) -> int:
         runs = store.runs() if hasattr(store, "runs") else []
         page = html_report(scores, tables, title="MAIL-Bench report",
                            subtitle=f"{args.store} — arms: {', '.join(arms)}",
-                           figures=not args.no_figures, runs=runs)
+                           figures=not args.no_figures, runs=runs, cache=cache)
         _emit(page, out)
         return 0
     _emit(render_tables(tables, args.format), args.output)

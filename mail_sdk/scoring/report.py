@@ -1,15 +1,21 @@
 """Whole reports: the paper's tables for a set of arms, as Markdown, LaTeX or one HTML file.
 
 The HTML report is self-contained (inline CSS, figures embedded as base64 PNG), so it can be
-mailed, archived next to the results store, or opened by a headless browser.
+mailed, archived next to the results store, or opened by a headless browser. Drawing the
+figures is nearly all of its cost, so each figure is drawn once per content: ``FigureCache``
+keys its PNG by a digest of what it shows (and the matplotlib version), in memory and,
+optionally, in a folder beside the store (``mail report`` uses ``STORE.figure-cache/``).
 """
 
 from __future__ import annotations
 
 import base64
+import hashlib
 import html
 import json
-from typing import Any, Mapping, Sequence
+import os
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
 
 from .bootstrap import BootstrapResult
 from .scores import ArmScore
@@ -17,7 +23,8 @@ from .tables import (Table, category_table, ci_table, condition_ci_table, covera
                      diagnostic_table, excluded_table, ladder_table, main_table, route_table,
                      task_table)
 
-__all__ = ["default_pairs", "build_tables", "render_tables", "summary_figures", "html_report"]
+__all__ = ["default_pairs", "build_tables", "render_tables", "summary_figures", "html_report",
+           "FigureCache"]
 
 
 def default_pairs(arms: Sequence[str], base: str | None = None) -> list[tuple[str, str]]:
@@ -122,16 +129,63 @@ def _figure_html(png: bytes, caption: str) -> str:
             f"<figcaption>{html.escape(caption)}</figcaption></figure>")
 
 
-def summary_figures(arms: Sequence[ArmScore]) -> dict[str, tuple[bytes, str]]:
-    """Fig. 1b and Fig. 4 of these arms as PNG bytes with their captions, by file stem."""
-    from .plots import png_bytes, scenes_solved, score_vs_onset
+class FigureCache:
+    """PNG bytes of figures by a digest of their inputs: each distinct figure is drawn once.
 
+    Args:
+        directory: also keep the PNGs here (created on first use), so a report of an unchanged
+            store draws nothing; ``None`` keeps them in memory only. A folder that cannot be
+            written is not an error: the figure is drawn and returned all the same.
+    """
+
+    def __init__(self, directory: str | Path | None = None):
+        self.directory = None if directory is None else Path(directory)
+        self._memory: dict[str, bytes] = {}
+        self.drawn = 0  # figures rendered (not served from the cache)
+
+    def png(self, kind: str, scores: Sequence[ArmScore], draw: Callable[[], Any]) -> bytes:
+        """The PNG of figure ``kind`` of ``scores``; ``draw()`` returns the Figure if needed."""
+        import matplotlib
+
+        payload = json.dumps([kind, matplotlib.__version__,
+                              [s.model_dump(mode="json") for s in scores]],
+                             sort_keys=True, default=str)
+        key = f"{kind}-{hashlib.blake2b(payload.encode(), digest_size=12).hexdigest()}"
+        if key in self._memory:
+            return self._memory[key]
+        path = self.directory / f"{key}.png" if self.directory is not None else None
+        if path is not None and path.is_file():
+            data = path.read_bytes()
+        else:
+            from .plots import png_bytes
+
+            data = png_bytes(draw())
+            self.drawn += 1
+            if path is not None:
+                try:
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+                    tmp.write_bytes(data)
+                    tmp.replace(path)  # atomic: a concurrent report never reads half a PNG
+                except OSError:
+                    pass
+        self._memory[key] = data
+        return data
+
+
+def summary_figures(arms: Sequence[ArmScore], cache: FigureCache | None = None
+                    ) -> dict[str, tuple[bytes, str]]:
+    """Fig. 1b and Fig. 4 of these arms as PNG bytes with their captions, by file stem."""
+    from .plots import scenes_solved, score_vs_onset
+
+    cache = cache or FigureCache()
+    arms = list(arms)
     return {
-        "scenes-solved": (png_bytes(scenes_solved(arms)),
+        "scenes-solved": (cache.png("scenes-solved", arms, lambda: scenes_solved(arms)),
                           "Scenes solved with every camera present (healthy) and after one "
                           "visual role is lost at 30, 45 or 60% of the policy's own completion "
                           "time (Fig. 1b)."),
-        "score-vs-onset": (png_bytes(score_vs_onset(arms)),
+        "score-vs-onset": (cache.png("score-vs-onset", arms, lambda: score_vs_onset(arms)),
                            "Score against interruption onset per lost role; the square at H is "
                            "the healthy success (Fig. 4)."),
     }
@@ -145,6 +199,7 @@ def html_report(
     subtitle: str = "",
     figures: bool = True,
     runs: Sequence[Mapping[str, Any]] = (),
+    cache: FigureCache | None = None,
 ) -> str:
     """One self-contained HTML page: warnings, the tables, the figures, run provenance.
 
@@ -154,8 +209,10 @@ def html_report(
         title, subtitle: page heading.
         figures: embed Fig. 1b, Fig. 4 and one heatmap per arm (needs matplotlib).
         runs: ``ResultsStore.runs()`` records (config, plugin versions, git revision, hashes).
+        cache: where figures already drawn are kept (default: this call only).
     """
     arms = list(scores.values())
+    cache = cache or FigureCache()
     parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
              f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>",
              f"<h1>{html.escape(title)}</h1>"]
@@ -176,7 +233,7 @@ def html_report(
             parts.append(tables[key].to_html())
     if figures and arms:
         parts.append("<h2>Figures</h2>")
-        for png, caption in summary_figures(arms).values():
+        for png, caption in summary_figures(arms, cache).values():
             parts.append(_figure_html(png, caption))
     task_keys = [k for k in tables if k.startswith("tasks:")]
     if task_keys:
@@ -185,10 +242,10 @@ def html_report(
         parts.append(tables[k].to_html())
         arm = k.split(":", 1)[1]
         if figures and arm in scores:
-            from .plots import heatmap, png_bytes
+            from .plots import heatmap
 
-            parts.append(_figure_html(png_bytes(heatmap(scores[arm])),
-                                      f"M_c,j per task and cell for {arm}."))
+            png = cache.png("heatmap", [scores[arm]], lambda: heatmap(scores[arm]))
+            parts.append(_figure_html(png, f"M_c,j per task and cell for {arm}."))
     for key, heading in (("routes", "Route accounting (App. F)"),
                          ("excluded", "Excluded rollouts"), ("coverage", "Coverage"),
                          ("diagnostic", "Diagnostic rollouts (not scored)")):

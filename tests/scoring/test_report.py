@@ -86,6 +86,27 @@ def test_html_report_is_self_contained(records):
     assert md.count("**MAIL-Bench results by task category") == 1
 
 
+def test_figures_are_drawn_once_per_content(records, tmp_path):
+    from mail_sdk.scoring.report import FigureCache
+
+    s = score(records, INFO, warn=False)
+    tables = build_tables(s, None)
+    cold = FigureCache(tmp_path / "figs")
+    page = html_report(s, tables, cache=cold)
+    assert cold.drawn == 2 + 2 and len(list((tmp_path / "figs").glob("*.png"))) == 4
+    again = html_report(s, tables, cache=cold)  # same scores: served from memory
+    warm = FigureCache(tmp_path / "figs")  # a later report of the unchanged store: from disk
+    assert again == page == html_report(s, tables, cache=warm) and cold.drawn == 4
+    assert warm.drawn == 0
+    # another result is another figure: a changed score is never served a stale picture
+    other = score([r for r in records if r.scene != 0], INFO, warn=False)
+    html_report(other, build_tables(other, None), cache=warm)
+    assert warm.drawn == 4
+    # a folder that cannot be written still gives the figures
+    ro = FigureCache(tmp_path / "figs" / "x.png" / "no")
+    assert html_report(s, tables, cache=ro) == page
+
+
 def test_default_pairs():
     assert default_pairs(["a", "b", "c"], "a") == [("b", "a"), ("c", "a")]
     assert default_pairs(["a", "b", "c"]) == [("b", "a"), ("c", "b")]

@@ -298,3 +298,15 @@ def test_heatmap_prints_what_the_table_prints(paper_run):
     labels = [x.get_text() for x in heatmap(s).axes[0].texts]
     table = [c.plain() for row in task_table(s).rows[:-1] for c in row[2:11]]
     assert labels == table and "0.62" in labels
+
+
+def test_latex_tables_scale_down_only(hand):
+    # Issue 20: \resizebox{\textwidth} scaled narrow tables *up* (oversized type). adjustbox's
+    # max width shrinks a table wider than the text and leaves a narrower one as it is.
+    tex = main_table(list(hand.values())).to_latex()
+    assert r"\resizebox" not in tex and r"\usepackage{adjustbox}" in tex
+    body = tex[tex.index(r"\begin{adjustbox}{max width=\textwidth}"):]
+    assert body.index(r"\begin{tabular}") < body.index(r"\end{tabular}") \
+        < body.index(r"\end{adjustbox}")
+    plain = main_table(list(hand.values())).to_latex(resize=False)
+    assert "adjustbox" not in plain and plain.count("{") == plain.count("}")
