@@ -39,6 +39,10 @@ from .types import (
     onset_step,
 )
 
+from .logs import install as _install_logs
+
+_install_logs()  # a worker of a `mail run` keeps library chatter in the run's log (logs.py)
+
 __version__ = "0.1.0"
 
 __all__ = [

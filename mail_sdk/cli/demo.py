@@ -41,7 +41,8 @@ def run(args) -> int:
     run_args = argparse.Namespace(
         arms_file=arms_file(), suite="embedded", tasks=args.tasks, scenes=scenes, arms=None,
         cells="all", faults=[], seed=0, workers=args.workers, backend="local", address=None,
-        store=args.store, retry_errored=False, no_progress=False, json=False)
+        store=args.store, retry_errored=False, smoke_t_healthy=None, no_progress=False,
+        json=False)
     code = run_cmd.run(run_args)
     if code not in (0, 4):  # 4: some rollouts errored — still report (they are excluded)
         return code

@@ -78,7 +78,10 @@ def run(args) -> int:
             seed=args.seed, backend=args.backend, workers=args.workers, address=args.address,
             retry_errored=args.retry_errored, smoke_t_healthy=args.smoke_t_healthy)
         store_path = Path(args.store or f"runs/{Path(args.arms_file).stem}-{args.suite}.sqlite")
-        with ResultsStore(store_path) as store:
+        from ..logs import route_library_logs  # simulator warnings: beside the store
+
+        log = store_path.with_suffix(".log")
+        with ResultsStore(store_path) as store, route_library_logs(log):
             summary = run_bench(arms, store, config, manager=get_manager(),
                                 progress=not args.no_progress and sys.stderr.isatty(),
                                 command=shlex.join(sys.argv))
@@ -90,7 +93,8 @@ def run(args) -> int:
     else:
         print(summary.format())
         print(f"store: {store_path}  ({summary.ran} rollouts run this time, "
-              f"{summary.wall_s:.1f} s)")
+              f"{summary.wall_s:.1f} s" + (f"; library messages in {log})" if log.exists()
+                                             else ")"))
     if summary.interrupted:
         print("interrupted: re-run the same command to resume", file=sys.stderr)
     return summary.exit_code
