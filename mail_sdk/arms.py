@@ -87,6 +87,9 @@ class Arm(_Spec):
             arms that share a seed.
         routes: route per role.
         faults: auxiliary fault schedules to run for this arm besides the nine cells.
+        cameras: per task, policy camera name → the env camera that feeds it, for suites
+            whose tasks name their cameras differently (``{PickPlaceCan: {sideview:
+            frontview}}``); see ``mail_sdk.bench.cameras``.
         description: free text for reports.
     """
 
@@ -97,6 +100,7 @@ class Arm(_Spec):
     seed: int | None = None
     routes: Routes = Field(default_factory=Routes)
     faults: tuple[str, ...] = ()
+    cameras: dict[str, dict[str, str]] = Field(default_factory=dict)
     description: str = ""
 
     @field_validator("faults")

@@ -1,13 +1,18 @@
 """``mail check``: small named checks that tell a plugin author exactly what is wrong.
 
 Like gymnasium's ``check_env``: each ``check_*`` raises ``CheckFailed`` with a precise message;
-``check_policy`` runs them in sequence and reports every result.
+``check_policy`` runs them in sequence and reports every result; ``check_suite`` checks a
+policy's cameras (names, roles, sizes), action and proprio against every task of a suite, on
+one real rendered observation per task.
+
+What these checks cannot see is *which* view a camera slot received: two cameras of the same
+role swapped pass them all. ``mail_sdk.tap`` records what an adapter actually received.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Mapping
 
 import numpy as np
 
@@ -203,3 +208,85 @@ def run_checks(obj, checks: list[Callable]) -> list[CheckResult]:
 
 def check_policy(policy) -> list[CheckResult]:
     return run_checks(policy, POLICY_CHECKS)
+
+
+# -- policy against a suite ------------------------------------------------------------------
+
+def check_task(policy, env, task: str, scene=None,
+               cameras: Mapping[str, str] | None = None) -> None:
+    """The policy's cameras (names, roles, sizes), action and proprio dimensions against one
+    task's env; with ``scene``, one real observation rendered from it and one ``act()``.
+
+    Args:
+        cameras: the arm's camera mapping for this task (policy name → env camera).
+    """
+    from .bench.cameras import CameraMapError, camera_view
+    from .bench.engine import EngineError, _policy_cameras
+
+    try:
+        env = camera_view(env, cameras, task)
+        cams = _policy_cameras(tuple(policy.spec.cameras), env.spec)
+    except (EngineError, CameraMapError) as e:
+        raise CheckFailed(str(e)) from None
+    s, e = policy.spec, env.spec
+    if s.action_dim != e.action_dim:
+        raise CheckFailed(f"policy action_dim {s.action_dim} ≠ env action_dim {e.action_dim}")
+    if s.proprio_dim is not None and s.proprio_dim != e.proprio_dim:
+        raise CheckFailed(f"policy proprio_dim {s.proprio_dim} ≠ env proprio_dim "
+                          f"{e.proprio_dim} (layout: {e.proprio_layout})")
+    if scene is None:
+        return
+    env.reset(scene)
+    proprio = np.asarray(env.proprio())
+    if proprio.shape != (e.proprio_dim,):
+        raise CheckFailed(f"env proprio has shape {proprio.shape}, its spec says "
+                          f"({e.proprio_dim},)")
+    pixels = env.render([c.name for c in cams])
+    frames = {}
+    for c in cams:
+        try:
+            c.check_pixels(np.asarray(pixels[c.name]), f"render of {c.name!r}")
+        except ValueError as err:
+            raise CheckFailed(str(err)) from None
+        frames[c.name] = Frame(camera=c.name, pixels=pixels[c.name],
+                               provenance=Provenance.CAMERA, step=0)
+    try:
+        policy.reset(0, INSTRUCTION)
+    except Exception as err:  # noqa: BLE001
+        raise CheckFailed(f"reset(seed=0) raised: {type(err).__name__}: {err}") from err
+    _act(policy, Observation(frames=frames, proprio=proprio, instruction=INSTRUCTION, step=0,
+                             query=0), f"a real observation of {task!r} scene {scene.index}")
+
+
+def check_suite(policy, suite, *, tasks: Iterable[str] | None = None, render: bool = True,
+                cameras: Mapping[str, Mapping[str, str]] | None = None) -> list[CheckResult]:
+    """``check_task`` on every task of ``suite`` (one env at a time), one result per task.
+
+    Args:
+        tasks: a subset of the suite's tasks (default: all).
+        render: also render the first bench scene and act on it (slower, and real).
+        cameras: the arm's per-task camera mapping (``Arm.cameras``).
+    """
+    known = [t.name for t in suite.tasks]
+    results = [CheckResult(f"check_task[{n}]", False, f"suite {suite.name!r} has no task "
+                                                     f"{n!r}; tasks: {', '.join(known)}")
+               for n in (tasks or ()) if n not in known]
+    for t in suite.tasks:
+        if tasks is not None and t.name not in tasks:
+            continue
+        name = f"check_task[{t.name}]"
+        try:
+            env = suite.make_env(t.name)
+        except Exception as e:  # noqa: BLE001
+            results.append(CheckResult(name, False, f"making the env raised "
+                                                    f"{type(e).__name__}: {e}"))
+            continue
+        try:
+            scene = suite.scenes(t.name, "bench")[0] if render else None
+            check_task(policy, env, t.name, scene, (cameras or {}).get(t.name))
+            results.append(CheckResult(name, True))
+        except CheckFailed as e:
+            results.append(CheckResult(name, False, str(e)))
+        finally:
+            env.close()
+    return results

@@ -1,5 +1,6 @@
 """`mail check`: deliberately broken adapters fail with the exact message of the broken check."""
 
+import json
 import subprocess
 import sys
 
@@ -129,3 +130,87 @@ def test_cli_plugins_lists_distributions_with_versions():
                  "gates  (mail-gates 0.1.0)", "builtins  (mail-sdk 0.1.0)"):
         assert line in out.stdout
     assert "policies: hold-still, wrong-horizon" in out.stdout
+
+
+# -- a policy against every task of a suite (issue 20), on the installed toy suite ----------
+
+def _toy():
+    from mail_thirdparty_fixture.toybench import SIZE, ToyServo, ToySuite
+
+    class Front(ToyServo):
+        """Calls its second third-person camera toy_front (the env calls it toy_side)."""
+
+        def __init__(self, proprio_dim=9):
+            super().__init__()
+            cams = tuple(c if c.name != "toy_side" else CameraSpec(
+                name="toy_front", role=Role.THIRD_PERSON, height=SIZE, width=SIZE)
+                for c in self.spec.cameras)
+            self.spec = self.spec.model_copy(update={"cameras": cams,
+                                                     "proprio_dim": proprio_dim})
+
+    return ToyServo, Front, ToySuite()
+
+
+def test_suite_check_names_the_task_and_the_camera():
+    ToyServo, Front, suite = _toy()
+    assert [(r.name, r.ok) for r in check.check_suite(ToyServo(), suite)] == [
+        ("check_task[reach]", True), ("check_task[reach-low]", True)]
+    res = check.check_suite(Front(), suite, cameras={"reach": {"toy_front": "toy_side"}})
+    assert res[0].ok and not res[1].ok
+    assert res[1].message.startswith("policy expects camera 'toy_front' but the env has "
+                                     "['toy_side', 'toy_top', 'toy_wrist']")
+    bad = check.check_suite(Front(proprio_dim=12), suite, tasks=["reach"], render=False,
+                            cameras={"reach": {"toy_front": "toy_side"}})
+    assert bad[0].message.startswith("policy proprio_dim 12 ≠ env proprio_dim 9")
+    typo = check.check_suite(Front(), suite, cameras={"reach": {"toy_front": "toy_sid"}},
+                             tasks=["reach"])
+    assert "map 'toy_front' to env camera 'toy_sid', which the env does not have" \
+        in typo[0].message
+    unknown = check.check_suite(ToyServo(), suite, tasks=["rech"])
+    assert unknown[0].message == "suite 'toy' has no task 'rech'; tasks: reach, reach-low"
+
+
+def test_cli_check_against_a_suite_with_an_arms_camera_mapping(tmp_path):
+    ok = _mail("check", "policy", "toy-servo", "--suite", "toy")
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    assert "ok   check_task[reach]" in ok.stdout and "ok   check_task[reach-low]" in ok.stdout
+    arms = tmp_path / "arms.yaml"
+    arms.write_text("arms:\n  - name: swapped\n    policy: {name: toy-servo}\n"
+                    "    cameras:\n      reach: {toy_top: toy_side, toy_side: toy_top}\n")
+    out = _mail("check", "policy", "toy-servo", "--suite", "toy", "--arm", f"{arms}:swapped")
+    # Two cameras of the same role swapped pass every check: only a tap can tell (below).
+    assert out.returncode == 0 and "all checks passed" in out.stdout
+    bad = _mail("check", "policy", "toy-servo", "--suite", "toy", "--arm", f"{arms}:nope")
+    assert bad.returncode == 1 and f"{arms} has no arm 'nope'; arms: swapped" in bad.stderr
+
+
+def test_tap_records_what_the_policy_received(tmp_path, monkeypatch, manager):
+    # The swap of test_cli_check_…: the tap shows toy_top fed by toy_side, digest for digest.
+    from mail_sdk import tap
+    from mail_sdk.arms import parse_arms
+    from mail_sdk.bench.protocol import BenchConfig, run_bench
+    from mail_sdk.bench.store import ResultsStore
+    from mail_thirdparty_fixture.toybench import ToyEnv
+
+    _, _, suite = _toy()
+    path = tmp_path / "tap.jsonl"
+    monkeypatch.setenv(tap.ENV, str(path))
+    arm = parse_arms([{"name": "swapped", "policy": {"name": "toy-servo"},
+                       "cameras": {"reach": {"toy_top": "toy_side", "toy_side": "toy_top"}}}])
+    with ResultsStore(tmp_path / "s.sqlite") as store:
+        run_bench(arm, store, BenchConfig(suite="toy", tasks=("reach",), scenes=1, cells=(),
+                                          workers=0), manager=manager)
+    lines = [json.loads(x) for x in path.read_text().splitlines()]
+    first = lines[0]
+    assert first["rollout"] == "swapped/reach/0/H" and first["query"] == 0
+    assert first["cameras"]["toy_top"]["source"] == "toy_side"
+    assert first["cameras"]["toy_wrist"] == {**first["cameras"]["toy_wrist"],
+                                             "source": "toy_wrist", "available": True,
+                                             "provenance": "camera", "shape": [24, 24, 3]}
+    env = ToyEnv(suite.tasks[0])
+    env.reset(suite.scenes("reach")[0])
+    px = env.render(["toy_side", "toy_top"])
+    assert first["cameras"]["toy_top"]["digest"] == tap.digest(px["toy_side"])
+    assert first["cameras"]["toy_side"]["digest"] == tap.digest(px["toy_top"])
+    assert first["proprio"]["digest"] == tap.digest(env.proprio())
+    assert len(lines) > 1 and all(x["rollout"] == "swapped/reach/0/H" for x in lines)

@@ -28,8 +28,10 @@ from ..arms import Arm, PluginRef, RouteSpec
 from ..protocols import Env, EnvSpec, Scene, TaskSpec
 from ..records import RolloutRecord
 from ..routing import Route, RouteRecord, Router, RoutingError
+from ..tap import tap_from_env
 from ..types import (ActionChunk, CameraSpec, Condition, Frame, Observation, Provenance, Role,
                      _Model)
+from .cameras import camera_view
 from .faults import Delivery, FaultSchedule, capture_steps, query_plan
 
 __all__ = ["RolloutJob", "RolloutResult", "Trace", "Worker", "run_rollout", "policy_seed",
@@ -154,7 +156,9 @@ def _policy_cameras(policy_cams: tuple[CameraSpec, ...], env: EnvSpec) -> tuple[
         e = by_name.get(c.name)
         if e is None:
             raise EngineError(f"policy expects camera {c.name!r} but the env has "
-                              f"{sorted(by_name)}; map camera names in the adapter's config")
+                              f"{sorted(by_name)}; map camera names in the adapter's config, "
+                              f"or per task in the arm (cameras: {{TASK: {{{c.name}: "
+                              f"ENV_CAMERA}}}})")
         if e.role is not c.role:
             raise EngineError(f"camera {c.name!r}: the policy declares role {c.role.value} but "
                               f"the env says {e.role.value}")
@@ -478,11 +482,16 @@ class Worker:
         t0 = time.perf_counter()
         stage = "making the env"
         try:
-            env = self.env(job.suite, job.task.name)
+            env = camera_view(self.env(job.suite, job.task.name),
+                              job.arm.cameras.get(job.task.name), job.task.name)
             stage = f"making policy {job.arm.policy.name!r}"
-            policy = self._plugin("policies", job.arm.policy)
-            stage = "making the routes"
+            policy = tap_from_env(self._plugin("policies", job.arm.policy),  # MAIL_TAP
+                                  {"arm": job.arm.name, "task": job.task.name,
+                                   "scene": job.scene.index, "rollout": job.label},
+                                  job.arm.cameras.get(job.task.name))
+            stage = "matching the policy's cameras to the env's"
             cams = _policy_cameras(tuple(policy.spec.cameras), env.spec)
+            stage = "making the routes"
             router = self.router(job.arm, cams, env.spec)
             stage = "rollout"
             return run_rollout(env, policy, router, job)

@@ -213,6 +213,11 @@ def plan_units(arms: Sequence[Arm], suite, config: BenchConfig) -> tuple[list[_U
             hint = f" Did you mean {close[0]!r}?" if close else ""
             raise BenchError(f"suite {config.suite!r} has no task {n!r}.{hint} Tasks: "
                              f"{', '.join(tasks)}")
+    for arm in arms:
+        for n in arm.cameras:
+            if n not in tasks:
+                raise BenchError(f"arm {arm.name!r}: cameras: suite {config.suite!r} has no task "
+                                 f"{n!r}; tasks: {', '.join(tasks)}")
     units, info, hashes = [], {}, {}
     for n in names:
         task = tasks[n]
