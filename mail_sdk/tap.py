@@ -15,7 +15,6 @@ and compare: a digest equals ``tap.digest(env.render([name])[name])`` of the cam
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from typing import Any, Mapping
@@ -29,12 +28,10 @@ ENV = "MAIL_TAP"
 
 
 def digest(a: Any) -> str:
-    """Short content hash of an array (dtype, shape and bytes)."""
-    a = np.ascontiguousarray(a)
-    h = hashlib.blake2b(digest_size=8)
-    h.update(f"{a.dtype.str}{a.shape}".encode())
-    h.update(a.tobytes())
-    return h.hexdigest()
+    """The engine's content hash of an array (dtype, shape and bytes): the audit's digest."""
+    from .bench.engine import digest as engine_digest  # engine imports this module
+
+    return engine_digest(a)
 
 
 def observation_record(obs, sources: Mapping[str, str] | None = None,
