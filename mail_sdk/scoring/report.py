@@ -75,7 +75,8 @@ def build_tables(
         out["ladder"] = ladder_table(arms)
     if boot is not None:
         prs = list(pairs) if pairs is not None else default_pairs(names, base)
-        out["ci"] = ci_table(boot, prs, arms=names)
+        out["ci"] = ci_table(boot, prs, arms=names,
+                             incomplete=[s.arm for s in arms if not s.complete])
         if prs:
             out["ci_conditions"] = condition_ci_table(boot, prs)
     if per_task:

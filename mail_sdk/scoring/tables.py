@@ -528,19 +528,25 @@ def category_table(scores: Sequence[ArmScore], *, base: str | Mapping[str, str] 
 
 def ci_table(boot: BootstrapResult, pairs: Sequence[tuple[str, str]], *,
              arms: Sequence[str] | None = None, caption: str | None = None,
-             label: str = "tab:mail-ci") -> Table:
-    """Table 8 (top): S_MAIL with its 95% interval per arm, beside paired differences."""
+             label: str = "tab:mail-ci", incomplete: Sequence[str] = ()) -> Table:
+    """Table 8 (top): S_MAIL with its 95% interval per arm, beside paired differences.
+
+    ``incomplete``: arms of an incomplete run; their S_MAIL and differences are marked "*".
+    """
     arms = list(arms or boot.arms)
     pct = f"{round(boot.level * 100):d}%"
     left = []
     for a in arms:
         iv = boot.interval(a)
-        left.append([_arm(a), num(iv.estimate), interval(iv.low, iv.high)])
+        left.append([_arm(a), num(iv.estimate, incomplete=a in incomplete),
+                     interval(iv.low, iv.high)])
     right = []
     for a, b in pairs:
         iv = boot.difference(a, b)
+        d = signed(iv.estimate)
         right.append([text(f"{a} − {b}", latex=f"{latex_escape(a)} $-$ {latex_escape(b)}"),
-                      signed(iv.estimate), interval(iv.low, iv.high, signed=True)])
+                      dataclasses.replace(d, incomplete=a in incomplete or b in incomplete),
+                      interval(iv.low, iv.high, signed=True)])
     n = max(len(left), len(right))
     rows = [(left[i] if i < len(left) else [blank()] * 3)
             + (right[i] if i < len(right) else [blank()] * 3) for i in range(n)]

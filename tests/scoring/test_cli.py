@@ -56,6 +56,7 @@ def test_report_markdown(store_path, capsys):
     assert "| PickPlaceCan | 4 | 1.00†* | 1.00 |" in out and "| 0.75* | 0.975* |" in out
     assert "| mint | 0.750 | 1.000* |" in out and "| **0.962*** |" in out
     assert "| mint | 8 | 6 | 1 | 1 | 1 | PickPlaceCan | no |" in out  # coverage: not complete
+    assert "| mint | 0.962* | [" in out and "| base − mint | -0.712* |" in out  # Table 8 too
     assert "INCOMPLETE run — PickPlaceCan (1 missing; 1 errored)" in err
     assert "| mint | PickPlaceCan | 2 | W30 | 0 | errored | GL lost |" in out
     assert "**Bootstrap 95% intervals." in out and "| base − mint |" in out
