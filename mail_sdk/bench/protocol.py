@@ -523,6 +523,9 @@ def _summarize(store: ResultsStore, arms: Sequence[Arm], config: BenchConfig,
         c["errored"] += int(r.status == "errored")
         c["audit_failed"] += int(r.status == "audit_failed")
         _collect_problems(summary, r, f"{r.arm}/{r.task}/{r.scene}/{f}")
+    order = {c.name: i for i, c in enumerate(CELLS)}  # smoke cells in the paper's column order
+    for d in summary.arms.values():
+        d["smoke"] = dict(sorted(d["smoke"].items(), key=lambda kv: order.get(kv[0], 99)))
 
 
 def _collect_problems(summary: RunSummary, r, label: str) -> None:

@@ -672,9 +672,12 @@ def diagnostic_table(aux: Sequence[tuple[str, object]], arms: Sequence[str] | No
         c[r.status] += 1
     if not acc:
         return None
-    rows = [[text(arm), text(kind), text(name), text(str(c["n"])), text(str(c["success"])),
-             text(str(c["errored"])), text(str(c["audit_failed"]))]
-            for (arm, kind, name), c in acc.items()]
+    first = {k[0]: i for i, k in reversed(list(enumerate(acc)))}
+    cells = {c: i for i, c in enumerate(CELL_NAMES)}  # the paper's column order, then schedules
+    keys = sorted(acc, key=lambda k: (first[k[0]], k[1], cells.get(k[2], len(cells)), k[2]))
+    rows = [[text(k) for k in key] + [text(str(acc[key][c]))
+                                      for c in ("n", "success", "errored", "audit_failed")]
+            for key in keys]
     return Table(
         caption="Diagnostic rollouts, NOT part of any score: auxiliary fault operators, and "
                 "smoke-test rollouts of scenes whose healthy rollout failed (eq. 2 scores cells "
