@@ -45,11 +45,11 @@ def _suite_info(path: str | None) -> dict | None:
 def run(args) -> int:
     from ..arms import parse_arms
     from ..bench.store import ResultsStore, StoreError
-    from ..scoring.export import ImportError_, read_rollouts
+    from ..scoring.export import ResultsFileError, read_rollouts
 
     try:
         rows, info = read_rollouts(args.file, _suite_info(args.suite_info))
-    except ImportError_ as e:
+    except ResultsFileError as e:
         raise SystemExit(f"mail import: {e}") from None
     names = list(dict.fromkeys(r.arm for _, r in rows))
     arms = parse_arms([{"name": n, "policy": {"name": "imported"},

@@ -17,11 +17,12 @@ from .bootstrap import BootstrapResult, Interval, paired_bootstrap
 from .scores import (CELL_NAMES, ArmScore, CategoryScore, CoverageWarning, Exclusion, Outcomes,
                      TaskInfo, TaskScore, collect_outcomes, score, score_outcomes)
 from .tables import (Table, category_table, ci_table, condition_ci_table, coverage_table,
-                     excluded_table, ladder_table, main_table, task_table)
+                     diagnostic_table, excluded_table, ladder_table, main_table, task_table)
 
 __all__ = [
     "CELL_NAMES", "ArmScore", "BootstrapResult", "CategoryScore", "CoverageWarning",
     "Exclusion", "Interval", "Outcomes", "Table", "TaskInfo", "TaskScore", "category_table",
-    "ci_table", "collect_outcomes", "condition_ci_table", "coverage_table", "excluded_table",
-    "ladder_table", "main_table", "paired_bootstrap", "score", "score_outcomes", "task_table",
+    "ci_table", "collect_outcomes", "condition_ci_table", "coverage_table", "diagnostic_table",
+    "excluded_table", "ladder_table", "main_table", "paired_bootstrap", "score",
+    "score_outcomes", "task_table",
 ]

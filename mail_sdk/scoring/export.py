@@ -24,7 +24,7 @@ from typing import Any, Iterable, Mapping
 from ..records import RolloutRecord
 from ..types import Cell, Condition
 
-__all__ = ["COLUMNS", "SUITE_COLUMNS", "ImportError_", "rollout_rows", "rollouts_csv",
+__all__ = ["COLUMNS", "SUITE_COLUMNS", "ResultsFileError", "rollout_rows", "rollouts_csv",
            "write_parquet", "read_rollouts"]
 
 COLUMNS = ("arm", "task", "scene", "condition", "onset", "cell", "seed", "status", "success",
@@ -35,7 +35,7 @@ SUITE_COLUMNS = ("n_scenes", "category", "horizon")
 Row = RolloutRecord | tuple[str, RolloutRecord]
 
 
-class ImportError_(ValueError):
+class ResultsFileError(ValueError):
     """A results file cannot be read; the message names the file, the row and the field."""
 
 
@@ -126,19 +126,19 @@ def _raw_rows(path: Path) -> list[tuple[str, dict]]:
             try:
                 row = json.loads(line)
             except json.JSONDecodeError as e:
-                raise ImportError_(f"{path}: line {i + 1}: not JSON ({e.msg})") from None
+                raise ResultsFileError(f"{path}: line {i + 1}: not JSON ({e.msg})") from None
             if not isinstance(row, dict):
-                raise ImportError_(f"{path}: line {i + 1}: expected a JSON object per line")
+                raise ResultsFileError(f"{path}: line {i + 1}: expected a JSON object per line")
             out.append((f"line {i + 1}", row))
         return out
     if ext in (".parquet", ".pq"):
         try:
             import pyarrow.parquet as pq
         except ImportError:
-            raise ImportError_(f"{path}: reading Parquet needs pyarrow (pip install pyarrow)") \
+            raise ResultsFileError(f"{path}: reading Parquet needs pyarrow (pip install pyarrow)") \
                 from None
         return [(f"row {i + 1}", row) for i, row in enumerate(pq.read_table(path).to_pylist())]
-    raise ImportError_(f"{path}: unknown format {ext or '(no extension)'!r}; use .csv, .jsonl "
+    raise ResultsFileError(f"{path}: unknown format {ext or '(no extension)'!r}; use .csv, .jsonl "
                        f"or .parquet")
 
 
@@ -212,11 +212,11 @@ def read_rollouts(path: str | Path, suite_info: Mapping[str, Mapping] | None = N
         ``(fault, record)`` pairs in file order, and the suite info of every task.
 
     Raises:
-        ImportError_: naming the file, the row and the field; nothing is returned partially.
+        ResultsFileError: naming the file, the row and the field; nothing is returned partially.
     """
     path = Path(path)
     if not path.is_file():
-        raise ImportError_(f"no results file at {str(path)!r}")
+        raise ResultsFileError(f"no results file at {str(path)!r}")
     given = {t: dict(v) for t, v in (suite_info or {}).items()}
     out, info = [], {}
     for where, row in _raw_rows(path):
@@ -227,20 +227,20 @@ def read_rollouts(path: str | Path, suite_info: Mapping[str, Mapping] | None = N
             if hasattr(e, "errors"):  # pydantic: the first field error, named
                 err = e.errors()[0]
                 msg = [f"{'.'.join(map(str, err['loc']))}: {err['msg']}"]
-            raise ImportError_(f"{path}: {where}: {msg[0]}") from None
+            raise ResultsFileError(f"{path}: {where}: {msg[0]}") from None
         t = given.get(rec.task) or {k: v for k, v in suite.items() if v is not None}
         if "n_scenes" not in t:
-            raise ImportError_(f"{path}: {where}: task {rec.task!r} has no n_scenes (the "
+            raise ResultsFileError(f"{path}: {where}: task {rec.task!r} has no n_scenes (the "
                                f"suite's n_j): add an n_scenes column or give --suite-info")
         t = {"n_scenes": int(t["n_scenes"]), "category": t.get("category") or "all",
              "horizon": int(t.get("horizon") or 0)}
         if info.setdefault(rec.task, t) != t:
-            raise ImportError_(f"{path}: {where}: task {rec.task!r} has suite info {t}, an "
+            raise ResultsFileError(f"{path}: {where}: task {rec.task!r} has suite info {t}, an "
                                f"earlier row said {info[rec.task]}")
         if rec.scene >= t["n_scenes"]:
-            raise ImportError_(f"{path}: {where}: scene {rec.scene} is out of range for task "
+            raise ResultsFileError(f"{path}: {where}: scene {rec.scene} is out of range for task "
                                f"{rec.task!r}, which has n_scenes = {t['n_scenes']}")
         out.append((fault, rec))
     if not out:
-        raise ImportError_(f"{path}: no rollouts in the file")
+        raise ResultsFileError(f"{path}: no rollouts in the file")
     return out, info
