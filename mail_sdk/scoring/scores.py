@@ -125,9 +125,10 @@ class TaskScore(_Model):
         return not (self.n_missing or self.n_errored or self.unmeasured)
 
     def column_complete(self, column: str) -> bool:
-        """``column`` ("H" or a cell) has all its rollouts, none errored, and a value."""
+        """``column`` ("H" or a cell) has all its rollouts, none errored, and a value (a cell
+        of a task whose healthy rollouts all errored has none: nobody knows its scenes)."""
         return not (self.missing.get(column) or self.errored.get(column)
-                    or column in self.unmeasured)
+                    or column in self.unmeasured or (column != "H" and self.H is None))
 
 
 class CategoryScore(_Model):

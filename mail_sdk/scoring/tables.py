@@ -599,7 +599,7 @@ def task_table(score: ArmScore, *, caption: str | None = None, label: str | None
         nh += INCOMPLETE if not t.column_complete("H") else ""
         blind = t.H is None  # every healthy rollout errored: no cell can be known either
         cells = [num(t.M[c], decimals, mark=t.n_healthy > 0 and 0 < t.n_scored[c] < t.n_healthy,
-                     incomplete=blind or not t.column_complete(c),
+                     incomplete=not t.column_complete(c),
                      unmeasured=blind or c in t.unmeasured) for c in CELL_NAMES]
         rows.append([text(t.task), text(nh)] + cells
                     + [num(t.S, incomplete=not t.complete, unmeasured=t.S is None)])

@@ -201,3 +201,27 @@ def test_import_errors_name_the_row_and_write_nothing(tmp_path, body, match):
     with pytest.raises(SystemExit, match=match):
         main(["import", str(f), "--store", str(store)])
     assert not store.exists()  # validated before anything is written
+
+
+def test_report_of_a_fully_errored_task_marks_it_and_s_mail_incomplete(tmp_path, rollouts,
+                                                                       capsys):
+    # The bar of issue 20: every Door rollout errored (its healthy ones, so no cell ran).
+    recs = (rollouts("arm", "PickPlaceCan", [T, T, F, F], {c: [T, F, None, None] for c in ALL})
+            + rollouts("arm", "Door", [T, T, T, T], status={s: "errored" for s in range(4)}))
+    path = tmp_path / "e.sqlite"
+    with ResultsStore(path) as store:
+        run = store.begin_run(suite="embedded", suite_info=INFO, scene_hashes={},
+                              arms=parse_arms([{"name": "arm", "policy": {"name": "x"}}]),
+                              config={}, plugins={}, git_revision=None)
+        for r in recs:
+            store.write(r, run_id=run)
+    assert main(["report", str(path), "--resamples", "100"]) == 0
+    out, err = capsys.readouterr()
+    # S_PickPlaceCan = (0.5 + 9 × 0.5)/10 = 0.5; Door has no S_j: S_MAIL is 0.5 over 1 of 2
+    # tasks, marked — not (0.5 + 0)/2 = 0.25 reported as complete.
+    assert "| Door | 0* | err* | err* | err* | err* | err* | err* | err* | err* | err* | err* |" \
+        in out
+    assert "| arm | 0.500* | 0.500* |" in out and "**0.500*** |" in out
+    assert "S_MAIL averages the 1 of 2 tasks that have an S_j" in out
+    assert "| arm | 8 | 2 | 0 | 4 | 4 | Door | no |" in out
+    assert "INCOMPLETE run — Door (4 errored; no value for H" in err
