@@ -111,6 +111,9 @@ class Arm(_Spec):
         routes: route per role.
         faults: auxiliary fault schedules to run for this arm besides the nine cells.
         deadlines: how long each plugin call may take (a hung plugin errors its rollout).
+        cameras: per task, policy camera name → the env camera that feeds it, for suites
+            whose tasks name their cameras differently (``{PickPlaceCan: {sideview:
+            frontview}}``); see ``mail_sdk.bench.cameras``.
         description: free text for reports.
     """
 
@@ -122,6 +125,7 @@ class Arm(_Spec):
     routes: Routes = Field(default_factory=Routes)
     faults: tuple[str, ...] = ()
     deadlines: Deadlines = Field(default_factory=Deadlines)
+    cameras: dict[str, dict[str, str]] = Field(default_factory=dict)
     description: str = ""
 
     @field_validator("faults")

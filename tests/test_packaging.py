@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ast
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -102,7 +103,12 @@ def test_the_core_alone_works_in_a_bare_venv(numpy, tmp_path):
     pip = [str(py), "-m", "pip", "install", "-q", "--disable-pip-version-check"]
     subprocess.run([*pip, numpy], check=True, capture_output=True)
     # A real (non-editable) install of the root distribution: what its wheel ships is tested.
-    r = subprocess.run([*pip, str(ROOT)], capture_output=True, text=True)
+    # Built from a copy, so the build leaves nothing in the checkout.
+    src = tmp_path / "src"
+    shutil.copytree(CORE, src / "mail_sdk", ignore=shutil.ignore_patterns("__pycache__"))
+    for f in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / f, src / f)
+    r = subprocess.run([*pip, str(src)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-3000:]
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
 

@@ -36,17 +36,11 @@ from ..errors import MailError
 from ..plugins import SINGULAR
 from ..protocols import Closeable, Env, EnvSpec, Instructed, Privileged, Scene, TaskSpec
 from ..records import RolloutRecord
-from ..routing import Route, Router, RouteRecord, RoutingError
-from ..types import (
-    ActionChunk,
-    CameraSpec,
-    Condition,
-    Frame,
-    FrozenModel,
-    Observation,
-    Provenance,
-    Role,
-)
+from ..routing import Route, RouteRecord, Router, RoutingError
+from ..tap import tap_from_env
+from ..types import (ActionChunk, CameraSpec, Condition, Frame, FrozenModel, Observation,
+                     Provenance, Role)
+from .cameras import camera_view
 from .faults import Delivery, FaultSchedule, capture_steps, query_plan
 
 __all__ = ["RolloutJob", "RolloutResult", "Trace", "Worker", "Watch", "run_rollout",
@@ -259,7 +253,9 @@ def _policy_cameras(policy_cams: tuple[CameraSpec, ...], env: EnvSpec) -> tuple[
         e = by_name.get(c.name)
         if e is None:
             raise EngineError(f"policy expects camera {c.name!r} but the env has "
-                              f"{sorted(by_name)}; map camera names in the adapter's config")
+                              f"{sorted(by_name)}; map camera names in the adapter's config, "
+                              f"or per task in the arm (cameras: {{TASK: {{{c.name}: "
+                              f"ENV_CAMERA}}}})")
         if e.role is not c.role:
             raise EngineError(f"camera {c.name!r}: the policy declares role {c.role.value} but "
                               f"the env says {e.role.value}")
@@ -614,13 +610,18 @@ class Worker:
         stage = "making the env"
         with self.watch.rollout(job.arm):
             try:
-                env = _Watched(self.env(job.suite, job.task.name), "env",
-                               f"{job.suite}/{job.task.name}", self.watch)
+                view = camera_view(self.env(job.suite, job.task.name),
+                                   job.arm.cameras.get(job.task.name), job.task.name)
+                env = _Watched(view, "env", f"{job.suite}/{job.task.name}", self.watch)
                 stage = f"making policy {job.arm.policy.name!r}"
-                policy = _Watched(self._plugin("policies", job.arm.policy), "policy",
-                                  job.arm.policy.name, self.watch)
-                stage = "making the routes"
+                tapped = tap_from_env(self._plugin("policies", job.arm.policy),  # MAIL_TAP
+                                      {"arm": job.arm.name, "task": job.task.name,
+                                       "scene": job.scene.index, "rollout": job.label},
+                                      job.arm.cameras.get(job.task.name))
+                policy = _Watched(tapped, "policy", job.arm.policy.name, self.watch)
+                stage = "matching the policy's cameras to the env's"
                 cams = _policy_cameras(tuple(policy.spec.cameras), env.spec)
+                stage = "making the routes"
                 router = self.router(job.arm, cams, env.spec)
                 stage = "rollout"
                 return run_rollout(env, policy, router, job, self.watch.where)

@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import keyword
 import sys
 
-# The core's subcommand modules, in the order ``mail --help`` lists them.
-COMMANDS = ["demo", "plugins", "check", "serve", "run", "report", "video"]
+# The core's subcommands, in the order ``mail --help`` lists them; each is the module of that
+# name (a Python keyword gets a trailing underscore: ``import`` lives in ``import_.py``).
+COMMANDS = ["demo", "plugins", "check", "serve", "run", "report", "import", "video"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,7 +24,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="mail", description="MAIL-Bench and MINT: VLA policies under mid-task camera loss.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
-        importlib.import_module(f"mail_sdk.cli.{name}").add_parser(sub)
+        module = f"{name}_" if keyword.iskeyword(name) else name
+        importlib.import_module(f"mail_sdk.cli.{module}").add_parser(sub)
     for name, entry in sorted(get_manager().registry("commands").items()):
         if name in sub.choices:
             print(f"warning: plugin {entry.plugin!r} registers command {name!r}, which the "

@@ -1,7 +1,7 @@
 """``mail report STORE [--arms …] [--base ARM] [--format md|html|latex|csv|parquet]``.
 
 Scores a results store (eq. 2), bootstraps intervals (Table 8) and prints the paper's tables.
-``csv`` / ``parquet`` export the raw rollouts instead.
+``csv`` / ``parquet`` export the raw rollouts instead, in a form ``mail import`` reads back.
 """
 
 from __future__ import annotations
@@ -61,6 +61,11 @@ def open_store(path: str):
         raise SystemExit(f"mail report: {e}") from None
 
 
+def figure_cache(store: str) -> Path:
+    """Where the figures of a store's reports are kept (drawn once per content)."""
+    return Path(store).with_suffix(".figure-cache")
+
+
 def _pairs(specs: list[str] | None) -> list[tuple[str, str]] | None:
     if not specs:
         return None
@@ -100,11 +105,15 @@ def run(args) -> int:
                          f"{args.resamples}")
     store = open_store(args.store)
     records = store.rollouts()  # all arms: an unknown --arms name is reported against them
+    aux = store.aux_rollouts()  # auxiliary and smoke rollouts: shown apart, never scored
     if args.run_seed is not None:
         from ..bench.engine import policy_seed
 
-        records = [r for r in records
-                   if r.seed == policy_seed(args.run_seed, r.task, r.scene)]
+        def of_run(r) -> bool:
+            return r.seed == policy_seed(args.run_seed, r.task, r.scene)
+
+        records = [r for r in records if of_run(r)]
+        aux = [(f, r) for f, r in aux if of_run(r)]
     if args.format in ("csv", "parquet"):
         if args.arms:
             known = {r.arm for r in records}
@@ -112,14 +121,18 @@ def run(args) -> int:
             if unknown:
                 raise SystemExit(f"mail report: arm(s) {', '.join(map(repr, unknown))} have no "
                                  f"rollouts; arms found: {', '.join(sorted(known)) or '(none)'}")
-            records = [r for r in records if r.arm in set(args.arms)]
+        # In report order, scored rollouts then the rest, with the suite's n_j: `mail import`
+        # of this file reproduces the report.
+        order = {a: i for i, a in enumerate(args.arms or _run_order(store, records))}
+        rows = sorted([("", r) for r in records] + aux, key=lambda p: order.get(p[1].arm, 1e9))
+        rows = [p for p in rows if p[1].arm in order]
         if args.format == "parquet":
             if not args.output:
                 raise SystemExit("mail report: --format parquet needs -o PATH")
-            n = write_parquet(records, args.output)
+            n = write_parquet(rows, args.output, store.suite_info())
             print(f"wrote {n} rollouts to {args.output}", file=sys.stderr)
         else:
-            _emit(rollouts_csv(records), args.output)
+            _emit(rollouts_csv(rows, suite_info=store.suite_info()), args.output)
         return 0
     arms = args.arms or _run_order(store, records)
     try:
@@ -137,17 +150,19 @@ def run(args) -> int:
         boot = (paired_bootstrap(outcomes, n_resamples=args.resamples, seed=args.seed)
                 if args.resamples > 0 else None)
         tables = build_tables(scores, boot, base=args.base, ladder=args.ladder, pairs=pairs,
-                              per_task=not args.no_tasks, records=records)
+                              per_task=not args.no_tasks, records=records,
+                              aux=aux)
     except ValueError as e:
         raise SystemExit(f"mail report: {e}") from None
     for s in scores.values():
         for w in s.warnings:
             print(f"warning: {w}", file=sys.stderr)
-    if args.figures:
-        from ..scoring.report import summary_figures
+    from ..scoring.report import FigureCache, summary_figures
 
+    cache = FigureCache(figure_cache(args.store))
+    if args.figures:
         Path(args.figures).mkdir(parents=True, exist_ok=True)
-        for stem, (png, _) in summary_figures(list(scores.values())).items():
+        for stem, (png, _) in summary_figures(list(scores.values()), cache).items():
             path = Path(args.figures) / f"{args.figure_prefix}-{stem}.png"
             path.write_bytes(png)
             print(f"wrote {path}", file=sys.stderr)
@@ -156,7 +171,7 @@ def run(args) -> int:
         runs = store.runs() if hasattr(store, "runs") else []
         page = html_report(scores, tables, title="MAIL-Bench report",
                            subtitle=f"{args.store} — arms: {', '.join(arms)}",
-                           figures=not args.no_figures, runs=runs)
+                           figures=not args.no_figures, runs=runs, cache=cache)
         _emit(page, out)
         return 0
     _emit(render_tables(tables, args.format), args.output)
