@@ -27,11 +27,12 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import Field, ValidationError, field_validator
 
 from .errors import MailError
 from .plugins import validation_summary
-from .types import Role
+from .schedules import FaultSchedule
+from .types import FrozenModel, Role
 
 __all__ = ["ArmsError", "PluginRef", "RouteSpec", "Routes", "Deadlines", "Arm", "load_arms",
            "parse_arms", "check_arms", "plugin_refs"]
@@ -41,18 +42,14 @@ class ArmsError(MailError, ValueError):
     """An arms file is invalid; the message names the file, the arm and the field."""
 
 
-class _Spec(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-
-class PluginRef(_Spec):
+class PluginRef(FrozenModel):
     """A registered plugin and its keyword config."""
 
     name: str = Field(min_length=1)
     config: dict[str, Any] = Field(default_factory=dict)
 
 
-class RouteSpec(_Spec):
+class RouteSpec(FrozenModel):
     """One route: a predictor and its gate (thresholds go in the gate's config)."""
 
     predictor: PluginRef
@@ -63,7 +60,7 @@ class RouteSpec(_Spec):
         return f"{self.predictor.name}/{self.gate.name}"
 
 
-class Routes(_Spec):
+class Routes(FrozenModel):
     """Routes per visual role; ``all_vision`` serves each lost role under condition B."""
 
     wrist: RouteSpec | None = None
@@ -78,7 +75,7 @@ class Routes(_Spec):
                 if getattr(self, k) is not None]
 
 
-class Deadlines(_Spec):
+class Deadlines(FrozenModel):
     """Seconds one call of a plugin may take during a rollout (``null``: no limit).
 
     A call that overruns errors its rollout with a message naming the plugin, the call and
@@ -98,7 +95,7 @@ class Deadlines(_Spec):
     env: float | None = Field(120.0, gt=0)
 
 
-class Arm(_Spec):
+class Arm(FrozenModel):
     """One benchmark arm: a policy configuration plus its routes and serving cadence.
 
     Attributes:
@@ -131,7 +128,6 @@ class Arm(_Spec):
     @field_validator("faults")
     @classmethod
     def _faults(cls, v: tuple[str, ...]) -> tuple[str, ...]:
-        from .bench.faults import FaultSchedule  # light: pydantic + hashlib only
 
         return tuple(FaultSchedule.parse(s).name for s in v)
 

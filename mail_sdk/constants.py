@@ -15,7 +15,9 @@ world-model route emits and the thresholds below must mean the same thing for ev
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
+
+from .types import FrozenModel
 
 __all__ = [
     "FlowRouteConstants", "WorldModelRouteConstants", "CurriculumConstants",
@@ -23,11 +25,7 @@ __all__ = [
 ]
 
 
-class _Constants(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-
-class FlowRouteConstants(_Constants):
+class FlowRouteConstants(FrozenModel):
     """Optical-flow route (Table 5, top block; Appendix B "Withdrawal").
 
     Admissible ranges A_{r,k} of ρ_q (eq:reliability): ``flow_confidence ≥ min``, accumulated
@@ -49,7 +47,7 @@ class FlowRouteConstants(_Constants):
     min_tenancy: int = Field(64, ge=0, description="control steps after onset before any check")
 
 
-class WorldModelRouteConstants(_Constants):
+class WorldModelRouteConstants(FrozenModel):
     """World-model route (Table 5, middle block): checked on every block from the first."""
 
     max_wrist_consistency: float = Field(
@@ -77,7 +75,7 @@ class WorldModelRouteConstants(_Constants):
         return self.generation_cap * self.block_steps
 
 
-class CurriculumConstants(_Constants):
+class CurriculumConstants(FrozenModel):
     """The availability curriculum C of eq. 4 (eq:train; Table 5, bottom block; Appendix B)."""
 
     p_healthy: float = Field(0.60, ge=0.0, le=1.0)
@@ -100,7 +98,7 @@ class CurriculumConstants(_Constants):
         return self
 
 
-class ServingConstants(_Constants):
+class ServingConstants(FrozenModel):
     """Training and serving (Table 5, bottom block)."""
 
     fine_tuning_steps: int = Field(30_000, gt=0)
@@ -110,7 +108,7 @@ class ServingConstants(_Constants):
         description="action horizon h per backbone")
 
 
-class MintConstants(_Constants):
+class MintConstants(FrozenModel):
     """All of Table 5."""
 
     flow: FlowRouteConstants = Field(default_factory=FlowRouteConstants)

@@ -1,19 +1,41 @@
 """What one rollout leaves in the results store, read by scoring and reports.
 
-Keyed by (arm, task, scene, condition, onset, seed). ``status`` separates outcomes that count
+Keyed by one :class:`RolloutKey` (arm, task, scene, condition, onset, seed, fault), the same
+for the job that runs it, the store that keeps it and the protocol that resumes it. ``status`` separates outcomes that count
 (``ok``) from those excluded and reported separately (``errored``, ``audit_failed``): an
 errored rollout is never a task failure (DESIGN.md "The benchmark protocol").
 """
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 from pydantic import Field
 
 from .types import Cell, Condition, FrozenModel
 
 Status = Literal["ok", "errored", "audit_failed"]
+
+
+class RolloutKey(NamedTuple):
+    """The one key of a rollout: the store's primary key, a job's identity, what resumes.
+
+    ``condition`` is the condition's letter, ``onset`` None for the healthy rollout, ``fault``
+    the name of an auxiliary (or smoke) schedule, empty for the official cells.
+    """
+
+    arm: str
+    task: str
+    scene: int
+    condition: str
+    onset: float | None
+    seed: int
+    fault: str = ""
+
+    def __str__(self) -> str:
+        what = "H" if self.onset is None else Cell(condition=self.condition,
+                                                   onset=self.onset).name
+        return f"{self.arm}/{self.task}/{self.scene}/{self.fault or what}"
 
 
 class RolloutRecord(FrozenModel):
@@ -41,5 +63,7 @@ class RolloutRecord(FrozenModel):
                                                                onset=self.onset)
 
     @property
-    def key(self) -> tuple:
-        return (self.arm, self.task, self.scene, self.condition.value, self.onset, self.seed)
+    def key(self) -> RolloutKey:
+        """The key of this record as an official rollout (an auxiliary one adds its fault)."""
+        return RolloutKey(self.arm, self.task, self.scene, self.condition.value, self.onset,
+                          self.seed)

@@ -35,13 +35,14 @@ from ..arms import Arm, ArmsError, Deadlines, PluginRef, RouteSpec, plugin_refs
 from ..errors import MailError
 from ..plugins import SINGULAR
 from ..protocols import Closeable, Env, EnvSpec, Instructed, Privileged, Scene, TaskSpec
-from ..records import RolloutRecord
+from ..records import RolloutKey, RolloutRecord
 from ..routing import Route, RouteRecord, Router, RoutingError
+from ..schedules import FaultSchedule
 from ..tap import tap_from_env
 from ..types import (ActionChunk, CameraSpec, Condition, Frame, FrozenModel, Observation,
                      Provenance, Role)
 from .cameras import camera_view
-from .faults import Delivery, FaultSchedule, capture_steps, query_plan
+from .faults import Delivery, capture_steps, query_plan
 
 __all__ = ["RolloutJob", "RolloutResult", "Trace", "Worker", "Watch", "run_rollout",
            "policy_seed", "digest", "EngineError", "RolloutError", "DeadlineExceeded"]
@@ -203,16 +204,14 @@ class RolloutJob(FrozenModel):
         return FaultSchedule.of_cell(Cell(condition=self.condition, onset=self.onset))
 
     @property
-    def key(self) -> tuple:
-        """(arm, task, scene, condition, onset, seed, fault) — the store's primary key."""
-        return (self.arm.name, self.task.name, self.scene.index, self.condition.value,
-                self.onset, self.seed, self.fault)
+    def key(self) -> RolloutKey:
+        """The store's primary key of this job's rollout."""
+        return RolloutKey(self.arm.name, self.task.name, self.scene.index, self.condition.value,
+                          self.onset, self.seed, self.fault)
 
     @property
     def label(self) -> str:
-        what = self.fault or ("H" if self.condition is Condition.H else
-                              f"{self.condition.value}{round(self.onset * 100):02d}")
-        return f"{self.arm.name}/{self.task.name}/{self.scene.index}/{what}"
+        return str(self.key)
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """Camera faults for your own gymnasium eval loop.
 
-``CameraFaultWrapper`` applies any fault schedule (``mail_sdk.bench.faults``: the nine cells
+``CameraFaultWrapper`` applies any fault schedule (``mail_sdk.schedules``: the nine cells
 or the auxiliary operators) to a gymnasium env whose observation is a ``Dict`` with camera
 images, under the usual key conventions:
 
@@ -29,7 +29,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..types import Role
-from .faults import Delivery, FaultSchedule, ResolvedSchedule
+from ..schedules import FaultSchedule
+from .faults import Delivery, ResolvedSchedule
 
 try:
     import gymnasium as gym

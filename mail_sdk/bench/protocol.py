@@ -33,11 +33,11 @@ from pydantic import Field, field_validator
 
 from ..arms import Arm
 from ..errors import MailError
+from ..schedules import FaultSchedule
 from ..types import CELLS, Cell, Condition, FrozenModel
 from .audit import audit_prefix
 from .engine import RolloutJob, RolloutResult, Trace, Worker, policy_seed
 from .execution import Executor, make_executor
-from .faults import FaultSchedule
 from .store import ResultsStore
 
 __all__ = ["BenchConfig", "RunSummary", "run_bench", "plan_units", "BenchError", "SMOKE",
@@ -291,7 +291,7 @@ def _store_fault(u: _Unit, job: RolloutJob) -> str:
 
 
 def _done_key(u: _Unit, job: RolloutJob) -> tuple:
-    return job.key[:6] + (_store_fault(u, job),)
+    return job.key._replace(fault=_store_fault(u, job))
 
 
 def _healthy_job(u: _Unit, suite: str) -> RolloutJob:

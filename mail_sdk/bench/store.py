@@ -40,9 +40,10 @@ from typing import Any, Iterable
 import numpy as np
 
 from ..errors import MailError
-from ..records import RolloutRecord
+from ..records import RolloutKey, RolloutRecord
+from ..schedules import ONSET_DECIMALS
 from ..types import Condition
-from .faults import ONSET_DECIMALS
+
 
 try:
     import fcntl
@@ -474,9 +475,8 @@ class ResultsStore:
 
     @_guarded
     def _blob(self, column: str, key: tuple, fault: str) -> bytes | None:
-        arm, task, scene, cond, onset, seed = key[:6]
-        if len(key) > 6:
-            fault = key[6]
+        arm, task, scene, cond, onset, seed, own = RolloutKey(*key)
+        fault = fault or own
         cond = cond.value if isinstance(cond, Condition) else cond
         row = self._db.execute(
             f"SELECT {column} FROM rollouts WHERE arm=? AND task=? AND scene=? AND condition=? "
@@ -502,9 +502,9 @@ class ResultsStore:
         return _unpack(self._blob("trace", key, fault))
 
     @_guarded
-    def done(self) -> dict[tuple, str]:
-        """Key (arm, task, scene, condition, onset, seed, fault) → status, for resuming."""
-        return {(a, t, s, c, None if o == _HEALTHY else o, sd, f): st
+    def done(self) -> dict[RolloutKey, str]:
+        """Every stored rollout's key → its status, for resuming."""
+        return {RolloutKey(a, t, s, c, None if o == _HEALTHY else o, sd, f): st
                 for a, t, s, c, o, sd, f, st in self._db.execute(
                     "SELECT arm, task, scene, condition, onset, seed, fault, status "
                     "FROM rollouts")}
@@ -517,7 +517,7 @@ class ResultsStore:
                             "AND fault=''", (arm, task, scene, seed))
         if not recs:
             return None
-        key = (arm, task, scene, "H", None, seed)
+        key = RolloutKey(arm, task, scene, "H", None, seed)
         return recs[0][1], self.actions(key), self.trace(key)
 
     @_guarded

@@ -90,7 +90,7 @@ def _run(args) -> int:
     from pydantic import ValidationError
 
     from ..arms import ArmsError, check_arms, load_arms
-    from ..bench.faults import FaultError, FaultSchedule
+    from ..schedules import FaultError, FaultSchedule
     from ..bench.protocol import BenchConfig, BenchError, run_bench
     from ..bench.store import ResultsStore, StoreError
     from ..plugins import PluginError, get_manager, validation_summary

@@ -227,7 +227,7 @@ def _column(rec: RolloutRecord) -> int:
     if rec.onset is None:
         raise ValueError(f"rollout {rec.key}: a {rec.condition.value} rollout needs its onset "
                          f"fraction")
-    name = f"{rec.condition.value}{round(rec.onset * 100):02d}"
+    name = rec.cell.name
     if name not in CELL_NAMES or abs(rec.onset - round(rec.onset, 2)) > 1e-9:
         raise ValueError(f"rollout {rec.key}: onset {rec.onset} is not a scored onset; "
                          f"cells are {', '.join(CELL_NAMES)}")

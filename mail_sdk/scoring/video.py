@@ -475,7 +475,7 @@ def rerender(store, record, *, path: str | Path | None = None, fps: float = 20.0
         tiles = [Tile(c.name, c.role.value) for c in shown]
         cond = record.condition
         lost_roles = {r.value for r in cond.lost_roles}
-        cell = "H" if cond is Condition.H else f"{cond.value}{round(record.onset * 100):02d}"
+        cell = "H" if cond is Condition.H else record.cell.name
         writer = VideoWriter(path, fps) if path is not None else None
         n_frames = [0]
 

@@ -7,8 +7,8 @@ from fractions import Fraction
 import pytest
 
 from mail_sdk import CELLS, ONSETS, Cell, Condition, Role, onset_step
-from mail_sdk.bench.faults import (Delivery, FaultError, FaultOp, FaultSchedule, capture_steps,
-                                   query_plan)
+from mail_sdk.bench.faults import Delivery, capture_steps, query_plan
+from mail_sdk.schedules import FaultError, FaultOp, FaultSchedule
 
 
 @pytest.mark.parametrize("f, t_healthy, t_max, expected", [

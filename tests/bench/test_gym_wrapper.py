@@ -8,7 +8,7 @@ from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
 from mail_sdk import Role
-from mail_sdk.bench.faults import FaultError
+from mail_sdk.schedules import FaultError
 from mail_sdk.bench.gym_wrapper import CameraFaultWrapper, find_cameras
 
 

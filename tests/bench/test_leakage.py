@@ -10,7 +10,8 @@ import pytest
 
 from mail_sdk import CELLS, Provenance, Role
 from mail_sdk.bench.engine import Worker
-from mail_sdk.bench.faults import Delivery, FaultSchedule
+from mail_sdk.bench.faults import Delivery
+from mail_sdk.schedules import FaultSchedule
 from mail_sdk.hookspecs import hookimpl
 from mail_thirdparty_fixture.toybench import (CAMERAS, ToyAge, ToyHold, ToyServo, is_poisoned,
                                               read_stamp)

@@ -14,9 +14,9 @@ Missing cameras: a zero image plus the flag under ``availability.<video key>`` (
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
-from mail_sdk import CameraSpec, PolicySpec, Role
+from mail_sdk import CameraSpec, FrozenModel, PolicySpec, Role
 
 __all__ = ["StateSlice", "ActionPart", "GrootLayout", "ROBOCASA365", "ROBOCASA365_CAMERAS",
            "AVAILABILITY", "EPISODE_KEY", "mail_layout"]
@@ -27,11 +27,7 @@ EPISODE_KEY = "mail.episode"
 """Flat key (N1.5 requests) / ``options["mail"]`` (N1.6) of episode info for `mail serve`."""
 
 
-class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-
-class StateSlice(_Frozen):
+class StateSlice(FrozenModel):
     """State key ``key`` is ``proprio[start:stop]`` (``stop=None``: to the end)."""
 
     key: str
@@ -45,14 +41,14 @@ class StateSlice(_Frozen):
         return self
 
 
-class ActionPart(_Frozen):
+class ActionPart(FrozenModel):
     """``action.<key>`` contributes ``dim`` consecutive entries of the flat action."""
 
     key: str
     dim: int = Field(gt=0)
 
 
-class GrootLayout(_Frozen):
+class GrootLayout(FrozenModel):
     """Camera → video key, proprio slices → state keys, ``action.*`` order and dims."""
 
     video: dict[str, str] = Field(description="camera name → video key (no 'video.' prefix)")
