@@ -597,10 +597,12 @@ class Worker:
                 try:
                     self._plugin(kind, ref)
                 except (Exception, DeadlineExceeded) as e:  # noqa: BLE001 — the arm's error
-                    why = str(e) if isinstance(e, (PluginError, DeadlineExceeded)) \
-                        else f"{type(e).__name__}: {e}"
-                    raise ArmsError(f"arm {arm.name!r}: {where}: cannot make {ref.name!r}: "
-                                    f"{why}") from None
+                    # A PluginError already names the plugin and what its constructor did.
+                    why = str(e) if isinstance(e, PluginError) else \
+                        f"cannot make {ref.name!r}: " + (
+                            str(e) if isinstance(e, DeadlineExceeded)
+                            else f"{type(e).__name__}: {e}")
+                    raise ArmsError(f"arm {arm.name!r}: {where}: {why}") from None
 
     def run(self, job: RolloutJob) -> RolloutResult:
         """Run ``job``; a plugin that raises, hangs past its deadline or breaks its contract

@@ -241,8 +241,8 @@ def test_an_arm_whose_policy_cannot_be_made_fails_before_the_run(toy, tmp_path, 
     assert main(["run", str(p), "--suite", "toy", "--scenes", "1", "--workers", "0",
                  "--store", str(store)]) == 1
     assert one_line(capsys.readouterr().err) == (
-        "error: arm 'ref': policy: cannot make 'toy-stall': FileNotFoundError: checkpoint "
-        "'nope' not found")
+        "error: arm 'ref': policy: policy 'toy-stall' (plugin 'toybench'): constructor raised "
+        "FileNotFoundError: checkpoint 'nope' not found")
     assert not store.exists()  # no store is tied to the wrong definition
 
 
