@@ -139,6 +139,17 @@ def test_the_core_alone_works_in_a_bare_venv(numpy, tmp_path):
     r = subprocess.run([str(mail), "plugins"], capture_output=True, text=True, env=env)
     assert r.returncode == 0 and "no plugin" in r.stdout.lower(), r.stdout + r.stderr
 
+    # `mail demo` names what it needs and where it comes from, and runs nothing.
+    r = subprocess.run([str(mail), "demo", "--store", str(tmp_path / "demo.sqlite")],
+                       capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    for line in ("suite 'embedded': mail-robosuite[embedded]  (envs/robosuite)",
+                 "policy 'reference': mail-reference  (policies/reference)",
+                 "predictor 'flow': mail-flow  (predictors/flow)",
+                 "gate 'world-model': mail-gates  (gates)"):
+        assert line in r.stderr, r.stderr
+    assert not (tmp_path / "demo.sqlite").exists()
+
     # The bench engine and the store, on the toy suite of the test-only plugins.
     (tmp_path / "toy.yaml").write_text(TOY_ARMS)
     store = tmp_path / "toy.sqlite"

@@ -41,7 +41,9 @@ def test_round_trip_and_idempotent_writes(tmp_path):
         recs = st.rollouts()
         assert [(r.condition.value, r.onset, r.success) for r in recs] == \
             [("H", None, True), ("W", 0.3, False)]
-        assert recs[0] == rec() and recs[1].key == ("A", "reach", 0, "W", 0.3, 42)
+        # one key type for job, store and protocol (the official cells' fault is empty)
+        assert recs[0] == rec() and recs[1].key == ("A", "reach", 0, "W", 0.3, 42, "")
+        assert str(recs[1].key) == "A/reach/0/W30"
         assert np.array_equal(st.actions(recs[0].key), acts)  # float64, bit-exact
         assert st.queries(recs[0].key) == q
         assert st.trace(recs[0].key) == {"step_state": ["x"]}
