@@ -47,3 +47,53 @@ def bare_manager():
     plugins.set_manager(m)
     yield m
     plugins.set_manager(None)
+
+
+ROLLOUT_COLUMNS = ("arm, task, scene, condition, onset, seed, fault, status, success, steps, "
+                   "t_healthy, t_f, error, audit_divergence, privileged, actions, trace, stats")
+
+
+@pytest.fixture
+def store_contents():
+    """``store_contents(path)``: every rollout of a results store as it must not depend on where
+    it ran — outcomes, steps, executed actions, state-digest traces, render counts; no timings."""
+    import json
+    import sqlite3
+
+    def read(path) -> list[tuple]:
+        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        try:
+            rows = db.execute(f"SELECT {ROLLOUT_COLUMNS} FROM rollouts "
+                              "ORDER BY arm, task, scene, condition, onset, fault").fetchall()
+        finally:
+            db.close()
+        out = []
+        for r in rows:
+            stats = {k: v for k, v in json.loads(r[-1]).items()
+                     if k in ("queries", "renders", "initial_digest", "fault")}
+            out.append((*r[:-1], json.dumps(stats, sort_keys=True)))
+        return out
+
+    return read
+
+
+@pytest.fixture
+def env_child():
+    """``env_child(task)``: the pid of the first running env child (``python -c … mail_sdk.envd
+    SOCKET SUITE TASK``, mail_sdk.remote_env) serving ``task``, waited for up to ``timeout`` s."""
+    import time
+
+    def find(task: str, timeout: float = 300) -> int:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for pid in os.listdir("/proc"):
+                try:
+                    argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                except OSError:
+                    continue
+                if any(b"mail_sdk.envd" in a for a in argv) and task.encode() in argv:
+                    return int(pid)
+            time.sleep(0.01)
+        raise AssertionError(f"no env child of task {task!r} appeared within {timeout} s")
+
+    return find

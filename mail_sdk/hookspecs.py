@@ -1,10 +1,11 @@
 """All hook specifications of the SDK, llm-style: the plugin calls back, the host owns the registry.
 
 Each hook is called once per plugin, when the first ``make_*`` or listing needs it, with a
-``register(name, factory, *, config=None, description="")`` callback. ``factory`` is a callable
+``register(name, factory, *, config=None, description="", python=None)`` callback. ``factory`` is a callable
 or a lazy ``"package.module:attr"`` string (imported only by ``make_*``); ``config`` is the
 pydantic model its keyword config is validated against (default: ``factory.Config`` if any).
-All plugins' results are collected; a name registered twice is an error naming both plugins.
+A suite whose simulator lives in its own environment also passes ``python=PATH``, that
+environment's interpreter (docs/simulator-environments.md). All plugins' results are collected; a name registered twice is an error naming both plugins.
 """
 
 import pluggy

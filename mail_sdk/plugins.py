@@ -7,6 +7,9 @@ Environment:
     MAIL_PLUGINS: comma-separated allowlist of entry-point names; when set, only these load.
     MAIL_DISABLE_PLUGIN_AUTOLOAD: when "1", no entry point loads except those named in
         MAIL_PLUGINS (for reproducible runs regardless of what else is installed).
+    MAIL_ENV_PYTHON: the interpreter every suite made here runs in (a child process over a
+        local socket, ``mail_sdk.remote_env``), overriding the one a suite declares
+        (``register(..., python=PATH)``); ``in-process`` keeps every suite in this process.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ class Registered:
     description: str
     plugin: str  # entry-point (or inline plugin) name that registered it
     distribution: str | None
+    python: str | None = None  # suites: the interpreter of the suite's own environment
 
     def resolve(self) -> Callable[..., Any]:
         if not isinstance(self.factory, str):
@@ -147,14 +151,16 @@ class PluginManager:
                 plugin_name = hook_impl.plugin_name
                 dist = self._dists.get(plugin_name, (None, None))[0]
 
-                def register(name, factory, *, config=None, description="", _k=kind):
+                def register(name, factory, *, config=None, description="", python=None,
+                             _k=kind):
                     if name in reg[_k]:
                         other = reg[_k][name].plugin
                         raise PluginError(
                             f"{SINGULAR[_k]} {name!r} is registered by both plugin {other!r} "
                             f"and plugin {plugin_name!r}; uninstall one or set MAIL_PLUGINS")
                     reg[_k][name] = Registered(_k, name, factory, config, description,
-                                               plugin_name, dist)
+                                               plugin_name, dist,
+                                               None if python is None else str(python))
 
                 try:
                     hook_impl.function(register=register)
@@ -196,6 +202,32 @@ class PluginManager:
         ``make`` + ``check_env``): a constructor that raises, or an object that lacks a
         member of the protocol, is one ``PluginError`` naming the plugin."""
         entry = self.get(kind, name)
+        python = self.env_python(name) if kind == "suites" else None
+        if python:
+            return self._remote_suite(entry, python, config)
+        return self._build(entry, config)
+
+    def env_python(self, suite: str, override: str | None = None) -> str | None:
+        """The interpreter suite ``suite`` runs in: ``override``, else $MAIL_ENV_PYTHON, else the
+        one its plugin declares; ``None``: this process."""
+        python = override or os.environ.get("MAIL_ENV_PYTHON") or self.get("suites", suite).python
+        return None if python in (None, "", "in-process") else python
+
+    def _remote_suite(self, entry: Registered, python: str, config: dict) -> Any:
+        """The suite served by a child started with ``python`` (mail_sdk.remote_env); when this
+        environment can build the suite too, the child must serve the same frozen scenes."""
+        from .protocols import SceneStored
+        from .remote_env import RemoteSuite
+
+        try:
+            local = self._build(entry, config)
+            expect = local.scene_digest() if isinstance(local, SceneStored) else None
+        except Exception:  # noqa: BLE001 — e.g. its simulator lives only over there
+            expect = None
+        return RemoteSuite(entry.name, python, config, expect_digest=expect)
+
+    def _build(self, entry: Registered, config: dict) -> Any:
+        kind, name = entry.kind, entry.name
         factory = entry.resolve()
         model = entry.config_model()
         where = f"{SINGULAR[kind]} {name!r} (plugin {entry.plugin!r})"

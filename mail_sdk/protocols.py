@@ -16,7 +16,7 @@ from .types import ActionChunk, CameraSpec, FrozenModel, Observation, Role
 __all__ = [
     "PolicySpec", "EnvSpec", "TaskSpec", "Scene", "Prediction", "Verdict",
     "Policy", "Predictor", "Gate", "Env", "Suite",
-    "Forkable", "Instructed", "Privileged", "Closeable", "members",
+    "Forkable", "Instructed", "Privileged", "Closeable", "SceneStored", "members",
 ]
 
 
@@ -194,6 +194,15 @@ class Closeable(Protocol):
     """A plugin holding resources (a connection, a GPU model): closed when its worker is done."""
 
     def close(self) -> None: ...
+
+
+@runtime_checkable
+class SceneStored(Protocol):
+    """A suite whose frozen scenes live in a content-addressed store: a harness whose suite runs
+    in another environment compares the digests of both sides before any rollout."""
+
+    def scene_digest(self) -> str:
+        """A hash of the scene store's manifest ("" while no scenes are built)."""
 
 
 def members(protocol: type) -> tuple[str, ...]:

@@ -29,4 +29,7 @@ pip install -q --force-reinstall --no-deps opencv-python-headless==4.11.0.86
 rm -rf .test-plugins
 pip install -q --no-deps --no-compile --target .test-plugins \
   tests/plugin_fixture examples/custom_adapter examples/custom_world_model
+# The embedded suite's simulator in its own environment too (docs/simulator-environments.md):
+# the second interpreter of the env-boundary tests.
+bash envs/robosuite/setup.sh
 python -c "import cv2, mujoco, robosuite, torch, mail_sdk; print('setup ok: mail-sdk', mail_sdk.__version__, 'torch', torch.__version__, 'mujoco', mujoco.__version__)"

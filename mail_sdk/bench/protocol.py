@@ -53,6 +53,8 @@ class BenchConfig(FrozenModel):
         workers: worker processes; ``None`` = number of cores, 0 = this process.
         address: Ray cluster address (``None``: start a local cluster).
         retry_errored: re-run rollouts recorded as errored (e.g. after restarting a server).
+        env_python: run the suite's simulator in a child process started with this interpreter
+            (``mail_sdk.remote_env``; overrides the one the suite declares).
     """
 
     suite: str = "embedded"
@@ -65,6 +67,7 @@ class BenchConfig(FrozenModel):
     workers: int | None = Field(None, ge=0)
     address: str | None = None
     retry_errored: bool = False
+    env_python: str | None = None
 
 
 @dataclass
@@ -244,11 +247,21 @@ def _label(job: RolloutJob) -> str:
     return Cell(condition=job.condition, onset=job.onset).name
 
 
-def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
-              manager=None, executor: Executor | None = None, progress: bool = False,
-              command: str = "",
-              on_result: Callable[[RolloutJob, RolloutResult], None] | None = None
+def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, **kwargs
               ) -> RunSummary:
+    """Run (or resume) the benchmark protocol (``_run_bench``), with the suite's simulator in
+    ``config.env_python`` when given: set for this process and the workers it starts."""
+    from ..remote_env import env_python
+
+    with env_python(config.env_python):
+        return _run_bench(arms, store, config, **kwargs)
+
+
+def _run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
+               manager=None, executor: Executor | None = None, progress: bool = False,
+               command: str = "",
+               on_result: Callable[[RolloutJob, RolloutResult], None] | None = None
+               ) -> RunSummary:
     """Run (or resume) the benchmark protocol for ``arms`` into ``store``.
 
     Args:

@@ -27,6 +27,9 @@ def add_parser(sub) -> None:
     p.add_argument("--task", action="append",
                    help="env: the task of that scene (required with env); suite: only this "
                         "task's env is checked (repeatable; default: every task)")
+    p.add_argument("--env-python", metavar="PYTHON",
+                   help="env / suite: the simulator's interpreter (suite: checked through the "
+                        "env boundary; env: the whole check runs there)")
     p.set_defaults(func=run)
 
 
@@ -51,6 +54,21 @@ def _env_checks(env, suite, task: str, label: str) -> bool:
 
 
 def run(args) -> int:
+    from ..remote_env import env_python, forward_command
+
+    if args.kind == "env" and args.suite:
+        try:
+            python = get_manager().env_python(args.suite, args.env_python)
+        except PluginError as e:
+            print(f"FAIL make: {e}")
+            return 1
+        if python:
+            return forward_command(python, args.argv)
+    with env_python(args.env_python if args.kind == "suite" else None):
+        return _run(args)
+
+
+def _run(args) -> int:
     kind, checks = KIND[args.kind]
     config = {}
     if args.config:

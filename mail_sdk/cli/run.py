@@ -34,6 +34,10 @@ def add_parser(sub) -> None:
     p.add_argument("--store", help="results file (default: runs/<ARMS_FILE stem>-<suite>.sqlite)")
     p.add_argument("--retry-errored", action="store_true",
                    help="re-run rollouts recorded as errored (e.g. after a server restart)")
+    p.add_argument("--env-python", metavar="PYTHON",
+                   help="run the suite's simulator in a child process started with this "
+                        "interpreter, e.g. .venv-robosuite/bin/python (default: the one the "
+                        "suite declares, else this process)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
@@ -72,7 +76,7 @@ def run(args) -> int:
             suite=args.suite, scenes=args.scenes, cells=_cells(args.cells), faults=faults,
             tasks=tuple(t.strip() for t in args.tasks.split(",")) if args.tasks else None,
             seed=args.seed, backend=args.backend, workers=args.workers, address=args.address,
-            retry_errored=args.retry_errored)
+            retry_errored=args.retry_errored, env_python=args.env_python)
         store_path = Path(args.store or f"runs/{Path(args.arms_file).stem}-{args.suite}.sqlite")
         with ResultsStore(store_path) as store:
             summary = run_bench(arms, store, config, manager=get_manager(),

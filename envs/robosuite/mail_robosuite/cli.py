@@ -32,6 +32,27 @@ def add_parser(sub) -> None:
     ls = ssub.add_parser("list", help="tasks, horizons, categories, cameras and scene counts")
     ls.add_argument("suite")
     ls.set_defaults(func=run_list)
+    for action in (b, v, ls):
+        action.add_argument("--env-python", metavar="PYTHON",
+                            help="run this command in the suite's own environment, e.g. "
+                                 ".venv-robosuite/bin/python")
+
+
+def _forwarded(run):
+    """``--env-python``: the command runs in that interpreter, where the simulator lives."""
+
+    def wrapper(args) -> int:
+        from mail_sdk.plugins import PluginError, get_manager
+        from mail_sdk.remote_env import forward_command
+
+        try:
+            python = get_manager().env_python(args.suite, args.env_python)
+        except PluginError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        return forward_command(python, args.argv) if python else run(args)
+
+    return wrapper
 
 
 def _suite(name: str):
@@ -52,6 +73,7 @@ def _suite(name: str):
     return suite
 
 
+@_forwarded
 def run_build(args) -> int:
     from .scenes import SceneError, build_scenes
 
@@ -70,6 +92,7 @@ def run_build(args) -> int:
     return 0
 
 
+@_forwarded
 def run_verify(args) -> int:
     from mail_sdk.protocols import Scene
 
@@ -104,6 +127,7 @@ def run_verify(args) -> int:
     return 0 if not problems else 1
 
 
+@_forwarded
 def run_list(args) -> int:
     suite = _suite(args.suite)
     if suite is None:

@@ -290,6 +290,14 @@ class DataSuite:
         return [Scene(suite=self.name, task=task, index=i, split=split,
                       seed=scene_seed(self.name, task, split, i)) for i in range(n)]
 
+    def scene_digest(self) -> str:
+        """SHA-256 of the scene store's manifest, which holds every file's hash ("" while no
+        scenes are built): a suite served from another environment must report the same."""
+        from .scenes import MANIFEST
+
+        path = self.store.root / MANIFEST
+        return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else ""
+
     def suite_info(self) -> dict[str, dict]:
         """task → {n_scenes, category, horizon}, the shape the results store records."""
         return {t.name: {"n_scenes": self.data.n_bench, "category": t.category,

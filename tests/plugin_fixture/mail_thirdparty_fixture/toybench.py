@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import pickle
+import sys
 import time
 from typing import Container, Sequence
 
@@ -75,10 +76,11 @@ def is_poisoned(px: np.ndarray) -> bool:
 class ToyEnv:
     """The toy env (Env protocol + ``privileged()``)."""
 
-    def __init__(self, task: TaskSpec, step_delay: float = 0.0):
+    def __init__(self, task: TaskSpec, step_delay: float = 0.0, render_log: str | None = None):
         self.task = task
         self.spec = SPEC
         self.step_delay = step_delay
+        self.render_log = render_log
         self.poison: dict[str, Container[int]] = {}  # camera → steps whose frames are marked
         self.renders: list[tuple[str, int]] = []  # every (camera, step) ever rendered
         self.closed = False
@@ -130,6 +132,9 @@ class ToyEnv:
             if self._t in self.poison.get(name, ()):
                 img[0, 3] = POISON
             self.renders.append((name, self._t))
+            if self.render_log:  # seen from the parent when this env runs in a child process
+                with open(self.render_log, "a") as f:
+                    f.write(f"{name} {self._t}\n")
             out[name] = img
         return out
 
@@ -173,6 +178,7 @@ class ToySuite:
         model_config = ConfigDict(extra="forbid")
         step_delay: float = 0.0
         n_scenes: int = 24
+        render_log: str | None = None  # append "camera step" per rendered frame to this file
 
     live: list[ToyEnv] = []  # every env made in this process, newest last (tests inspect it)
 
@@ -189,7 +195,7 @@ class ToySuite:
 
     def make_env(self, task: str) -> ToyEnv:
         spec = next(t for t in self.tasks if t.name == task)
-        env = ToyEnv(spec, self.config.step_delay)
+        env = ToyEnv(spec, self.config.step_delay, self.config.render_log)
         ToySuite.live.append(env)
         return env
 
@@ -357,6 +363,9 @@ def register_suites(register):
              description="pure-numpy test suite with stamped (poisonable) synthetic cameras")
     register("toy-slow", "mail_thirdparty_fixture.toybench:make_slow_suite",
              description="toy suite at 2 ms per control step (kill/resume tests)")
+    register("toy-elsewhere", "mail_thirdparty_fixture.toybench:ToySuite", python=sys.executable,
+             description="the toy suite declaring its own interpreter (this one): served by a "
+                         "child process")
 
 
 @hookimpl
