@@ -49,7 +49,7 @@ def serve(path: str) -> int:
         ch.send({"error": _error(e)})
         return 1
     ch.send({"ok": info})
-    ops = serve_ops(suite, env) if env is not None else {}
+    ops = serve_ops(env) if env is not None else {}
     try:
         while True:
             try:

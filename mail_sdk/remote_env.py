@@ -444,7 +444,7 @@ _PROXIES: dict[tuple[bool, bool], type] = {
     for fork in (False, True) for instr in (False, True)}
 
 
-def serve_ops(suite: Any, env: Any) -> dict[str, Callable[..., Any]]:
+def serve_ops(env: Any) -> dict[str, Callable[..., Any]]:
     """The calls a child answers for ``env`` (mail_sdk.envd); nothing else can be invoked."""
     from .protocols import Forkable, Instructed
 
