@@ -288,7 +288,9 @@ class EnvChild:
         if self._closed:
             return
         self._closed = True
-        if self.channel is not None and self.proc.poll() is None:
+        if self.channel is None:  # never connected: nothing to close gracefully
+            self.kill()
+        elif self.proc.poll() is None:
             try:
                 self.channel.send({"op": "close", "args": []})
                 self.channel.recv(5)

@@ -13,6 +13,7 @@ every recorded rollout and continues; killing it at any moment loses only rollou
 from __future__ import annotations
 
 import collections
+import functools
 import hashlib
 import subprocess
 import sys
@@ -247,21 +248,26 @@ def _label(job: RolloutJob) -> str:
     return Cell(condition=job.condition, onset=job.onset).name
 
 
-def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, **kwargs
+def _in_env_python(run: Callable) -> Callable:
+    """``config.env_python``, when given, holds for the whole run: for this process and for
+    the workers it starts (mail_sdk.remote_env)."""
+
+    @functools.wraps(run)
+    def wrapper(arms, store, config: BenchConfig, **kwargs):
+        from ..remote_env import env_python
+
+        with env_python(config.env_python):
+            return run(arms, store, config, **kwargs)
+
+    return wrapper
+
+
+@_in_env_python
+def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
+              manager=None, executor: Executor | None = None, progress: bool = False,
+              command: str = "",
+              on_result: Callable[[RolloutJob, RolloutResult], None] | None = None
               ) -> RunSummary:
-    """Run (or resume) the benchmark protocol (``_run_bench``), with the suite's simulator in
-    ``config.env_python`` when given: set for this process and the workers it starts."""
-    from ..remote_env import env_python
-
-    with env_python(config.env_python):
-        return _run_bench(arms, store, config, **kwargs)
-
-
-def _run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
-               manager=None, executor: Executor | None = None, progress: bool = False,
-               command: str = "",
-               on_result: Callable[[RolloutJob, RolloutResult], None] | None = None
-               ) -> RunSummary:
     """Run (or resume) the benchmark protocol for ``arms`` into ``store``.
 
     Args:

@@ -250,3 +250,36 @@ def test_a_run_whose_child_hangs_records_errored_rollouts_and_resumes(
     with ResultsStore(tmp_path / "local.sqlite") as st:
         run_bench(arms, st, BenchConfig(**cfg), manager=toy)
     assert store_contents(tmp_path / "remote.sqlite") == store_contents(tmp_path / "local.sqlite")
+
+
+def test_a_child_that_never_connects(toy, tmp_path, monkeypatch):
+    silent = tmp_path / "python"
+    silent.write_text("#!/bin/sh\nexec sleep 60\n")
+    silent.chmod(0o755)
+    monkeypatch.setenv("MAIL_ENV_START_TIMEOUT", "1")
+    t0 = time.monotonic()
+    with pytest.raises(EnvChildError, match=rf"env child \(pid \d+, {re.escape(str(silent))}\) "
+                                            r"did not connect within 1 s"):
+        RemoteSuite("toy", str(silent))
+    assert time.monotonic() - t0 < 5
+
+
+def test_mail_run_with_a_bad_env_python_is_one_error_and_the_store_is_untouched(
+        toy, tmp_path, capsys, store_contents):
+    from mail_sdk.cli import main
+
+    arms = tmp_path / "arms.yaml"
+    arms.write_text("arms:\n  - name: servo\n    policy: {name: toy-servo}\n")
+    store = tmp_path / "s.sqlite"
+    args = ["run", str(arms), "--suite", "toy", "--tasks", "reach", "--cells", "W30",
+            "--workers", "0", "--store", str(store)]
+    assert main([*args, "--scenes", "1"]) == 0
+    before = store_contents(store)
+    capsys.readouterr()
+    assert main([*args, "--scenes", "2", "--env-python", str(tmp_path / "nope")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: env python {tmp_path / 'nope'} for suite 'toy' does not "
+                          "exist") and "\n" not in err
+    assert store_contents(store) == before and len(before) == 2
+    with ResultsStore(store, readonly=True) as st:
+        assert st.integrity() == "ok"
