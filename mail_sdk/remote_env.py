@@ -156,8 +156,8 @@ class Channel:
 
 # -- the child process -------------------------------------------------------------------
 
-def _missing_hint(python: str, tail: str, suite: str) -> str:
-    if "No module named 'mail_sdk" in tail:
+def _missing_hint(python: str, last: str, suite: str) -> str:
+    if "No module named 'mail_sdk" in last:
         return (f"{python} has no mail_sdk (the SDK) installed: install it in that environment "
                 f"(pip install -e <checkout>) or build it with its setup command")
     return f"{python} exited before the handshake serving suite {suite!r}"
@@ -209,22 +209,23 @@ class EnvChild:
     def who(self) -> str:
         return f"env child (pid {self.pid}, {self.python})"
 
-    def _tail(self, n: int = 400) -> str:
+    def _last_line(self) -> str:
+        """The child's last line of output (e.g. the exception that stopped it)."""
         try:
             self._log.flush()
-            text = Path(self._log.name).read_text(errors="replace").strip()
+            lines = Path(self._log.name).read_text(errors="replace").strip().splitlines()
         except OSError:
             return ""
-        return text[-n:]
+        return lines[-1][-300:] if lines else ""
 
     def _handshake(self, config: dict, task: str | None, timeout: float) -> dict:
         deadline = time.monotonic() + timeout
         self._listener.settimeout(0.1)
         while True:
             if self.proc.poll() is not None:
-                tail = self._tail()
-                raise EnvChildError(f"{_missing_hint(self.python, tail, self.suite)} (exit code "
-                                    f"{self.proc.returncode}){': ' + tail if tail else ''}")
+                last = self._last_line()
+                raise EnvChildError(f"{_missing_hint(self.python, last, self.suite)} (exit code "
+                                    f"{self.proc.returncode}){': ' + last if last else ''}")
             if time.monotonic() > deadline:
                 raise EnvChildError(f"{self.who} did not connect within {timeout:g} s")
             try:
@@ -255,9 +256,10 @@ class EnvChild:
                                 "killed it") from None
         except EOFError:
             code = self._exit_code()
-            tail = self._tail(200)
+            # a child that exited by itself says why; one killed by a signal has nothing to say
+            last = self._last_line() if code is not None and code > 0 else ""
             raise EnvChildError(f"{self.who} died during {what}{at}: exit code {code}"
-                                f"{f' (last output: {tail})' if tail else ''}") from None
+                                f"{f' ({last})' if last else ''}") from None
 
     def _exit_code(self) -> int | None:
         try:
