@@ -21,6 +21,7 @@ every recorded rollout and continues; killing it at any moment loses only rollou
 from __future__ import annotations
 
 import collections
+import functools
 import hashlib
 import subprocess
 import sys
@@ -80,6 +81,8 @@ class BenchConfig(FrozenModel):
         retry_errored: re-run rollouts recorded as errored (e.g. after restarting a server).
         smoke_t_healthy: smoke mode — give scenes whose healthy rollout failed their fault
             rollouts anyway, onsets from this assumed completion step (flagged, never scored).
+        env_python: run the suite's simulator in a child process started with this interpreter
+            (``mail_sdk.remote_env``; overrides the one the suite declares).
     """
 
     suite: str = "embedded"
@@ -93,6 +96,7 @@ class BenchConfig(FrozenModel):
     address: str | None = None
     retry_errored: bool = False
     smoke_t_healthy: int | None = Field(None, ge=1)
+    env_python: str | None = None
 
     @field_validator("cells")
     @classmethod
@@ -340,6 +344,21 @@ def _label(job: RolloutJob) -> str:
     return Cell(condition=job.condition, onset=job.onset).name
 
 
+def _in_env_python(run: Callable) -> Callable:
+    """``config.env_python``, when given, holds for the whole run: for this process and for
+    the workers it starts (mail_sdk.remote_env)."""
+
+    @functools.wraps(run)
+    def wrapper(arms, store, config: BenchConfig, **kwargs):
+        from ..remote_env import env_python
+
+        with env_python(config.env_python):
+            return run(arms, store, config, **kwargs)
+
+    return wrapper
+
+
+@_in_env_python
 def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
               manager=None, executor: Executor | None = None, progress: bool = False,
               command: str = "",

@@ -45,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     from ..bench.store import StoreError
 
     args = build_parser().parse_args(argv)
+    args.argv = sys.argv[1:] if argv is None else list(argv)  # `--env-python` forwards it
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:

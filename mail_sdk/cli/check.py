@@ -31,6 +31,9 @@ def add_parser(sub) -> None:
                         "camera mapping from this arm (NAME is then the arm's policy)")
     p.add_argument("--no-render", action="store_true",
                    help="policy with --suite: compare specs only (no scene rendered, no act())")
+    p.add_argument("--env-python", metavar="PYTHON",
+                   help="env / suite: the simulator's interpreter (suite: checked through the "
+                        "env boundary; env: the whole check runs there)")
     p.set_defaults(func=run)
 
 
@@ -70,6 +73,21 @@ def _env_checks(env, suite, task: str, label: str) -> bool:
 
 
 def run(args) -> int:
+    from ..remote_env import env_python, forward_command
+
+    if args.kind == "env" and args.suite:
+        try:
+            python = get_manager().env_python(args.suite, args.env_python)
+        except PluginError as e:
+            print(f"FAIL make: {e}")
+            return 1
+        if python:
+            return forward_command(python, args.argv)
+    with env_python(args.env_python if args.kind == "suite" else None):
+        return _run(args)
+
+
+def _run(args) -> int:
     kind, checks = KIND[args.kind]
     tasks = [t.strip() for t in args.tasks.split(",")] if args.tasks else None
     if args.kind == "env" and (not args.suite or not tasks or len(tasks) != 1):

@@ -40,6 +40,10 @@ def add_parser(sub) -> None:
                         "the store, never scored (bypasses eq. 2's healthy-success rule)")
     p.add_argument("--retry-errored", action="store_true",
                    help="re-run rollouts recorded as errored (e.g. after a server restart)")
+    p.add_argument("--env-python", metavar="PYTHON",
+                   help="run the suite's simulator in a child process started with this "
+                        "interpreter, e.g. .venv-robosuite/bin/python (default: the one the "
+                        "suite declares, else this process)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
@@ -110,7 +114,8 @@ def _run(args) -> int:
             suite=args.suite, scenes=args.scenes, cells=_cells(args.cells), faults=faults,
             tasks=tuple(t.strip() for t in args.tasks.split(",")) if args.tasks else None,
             seed=args.seed, backend=args.backend, workers=args.workers, address=args.address,
-            retry_errored=args.retry_errored, smoke_t_healthy=args.smoke_t_healthy)
+            retry_errored=args.retry_errored, smoke_t_healthy=args.smoke_t_healthy,
+            env_python=args.env_python)
         store_path = Path(args.store or f"runs/{Path(args.arms_file).stem}-{args.suite}.sqlite")
         from ..logs import route_library_logs  # simulator warnings: beside the store
 
