@@ -214,6 +214,16 @@ class Observation(FrozenModel):
     def availability(self) -> dict[str, bool]:
         return {name: f.available for name, f in self.frames.items()}
 
+    def proprio_at(self, indices: "tuple[int, ...] | list[int] | None") -> np.ndarray:
+        """``proprio[indices]`` in that order (all of it for ``None``): how an adapter's
+        ``state_indices`` pick a backbone's state. ``ValueError`` if one is out of range."""
+        if indices is None:
+            return self.proprio
+        if indices and max(indices) >= self.proprio.shape[0]:
+            raise ValueError(f"state_indices reach {max(indices)} but proprio has "
+                             f"{self.proprio.shape[0]} entries")
+        return self.proprio[list(indices)]
+
     def check(self, cameras: "tuple[CameraSpec, ...] | list[CameraSpec]") -> None:
         """Raise ``ValueError`` unless the frames are exactly ``cameras`` with their shapes."""
         want = {c.name for c in cameras}

@@ -30,7 +30,7 @@ def _distributions() -> dict[str, Path]:
     """Every plugin distribution of the repository: top-level package → its folder."""
     out = {}
     for pyproject in ROOT.glob("*/**/pyproject.toml"):
-        if ".venv" in pyproject.parts or ".test-plugins" in pyproject.parts:
+        if any(p.startswith(".venv") or p == ".test-plugins" for p in pyproject.parts):
             continue
         include = tomllib.loads(pyproject.read_text())["tool"]["setuptools"]["packages"]["find"]
         for pattern in include["include"]:
@@ -54,7 +54,8 @@ def _imports(path: Path):
 
 def test_the_repository_has_the_plugin_distributions_the_design_names():
     assert {"mail_robosuite", "mail_robocasa", "mail_reference", "mail_openpi", "mail_groot",
-            "mail_flow", "mail_persistworld", "mail_gates"} <= set(PLUGINS)
+            "mail_lerobot", "mail_vla_eval", "mail_flow", "mail_persistworld",
+            "mail_gates"} <= set(PLUGINS)
 
 
 def test_the_core_imports_no_plugin_and_no_heavy_stack():

@@ -91,6 +91,14 @@ def test_observation_validation():
         obs.check(cams[:1])
 
 
+def test_proprio_at_picks_state_indices_in_order():
+    obs = Observation(frames={}, proprio=[0.0, 1.0, 2.0], instruction="", step=0, query=0)
+    assert obs.proprio_at([2, 0]).tolist() == [2.0, 0.0]
+    assert obs.proprio_at(None) is obs.proprio
+    with pytest.raises(ValueError, match="state_indices reach 3 but proprio has 3 entries"):
+        obs.proprio_at((0, 3))
+
+
 def test_action_chunk_rejects_nan_and_bad_shape():
     assert ActionChunk(actions=np.zeros((16, 7))).horizon == 16
     with pytest.raises(ValidationError, match=r"NaN/inf in rows \[2\]"):

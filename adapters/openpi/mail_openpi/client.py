@@ -312,12 +312,7 @@ class OpenPIPolicy:
             write_key(req, p.keys.images[cam.name],
                 np.ascontiguousarray(px.transpose(2, 0, 1)) if p.keys.channel_first else px)
             flags[key_name(p.keys.images[cam.name])] = np.bool_(frame.available)
-        state = observation.proprio
-        if p.state_indices is not None:
-            if max(p.state_indices) >= state.shape[0]:
-                raise ValueError(f"state_indices reach {max(p.state_indices)} but proprio has "
-                                 f"{state.shape[0]} entries")
-            state = state[list(p.state_indices)]
+        state = observation.proprio_at(p.state_indices)
         if p.state_dim is not None and state.shape[0] != p.state_dim:
             raise ValueError(f"openpi state must have {p.state_dim} entries, got "
                              f"{state.shape[0]}; set state_indices to pick them from proprio")
