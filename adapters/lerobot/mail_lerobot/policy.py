@@ -44,6 +44,8 @@ from pydantic import Field, model_validator
 
 from mail_sdk import ActionChunk, CameraSpec, FrozenModel, Observation, PolicySpec
 
+from . import torchvision_fix
+
 __all__ = ["LeRobotPolicy", "MASKING_POLICIES"]
 
 IMAGE_PREFIX = "observation.images."
@@ -108,7 +110,7 @@ class LeRobotPolicy:
         self.config = c = config if config is not None else self.Config(**kwargs)
         import torch
 
-        _torchvision_without_ops()
+        torchvision_fix.without_ops()
         from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
         self._torch = torch
@@ -126,14 +128,13 @@ class LeRobotPolicy:
                 preprocessor_overrides={"device_processor": {"device": c.device}})
             weights = c.pretrained
         else:
-            cfg = self._random_config(cls)
+            cfg = self._random_config()
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(c.init_seed)
                 self.policy = cls(cfg)
             self.pre, self.post = make_pre_post_processors(cfg)
-            blob = json.dumps({"type": c.policy_type, "config": c.policy_config,
-                               "seed": c.init_seed, "cameras": [x.model_dump() for x in
-                                                                c.cameras]},
+            blob = json.dumps(c.model_dump(mode="json", exclude={"device", "missing",
+                                                                 "robot_type"}),
                               sort_keys=True, default=str)
             weights = f"random-init:{hashlib.sha256(blob.encode()).hexdigest()[:16]}"
         self.policy.to(self._device).eval()
@@ -150,7 +151,7 @@ class LeRobotPolicy:
         self._seed = 0
 
     # -- construction --------------------------------------------------------------------
-    def _random_config(self, cls) -> Any:
+    def _random_config(self) -> Any:
         from lerobot.configs.types import FeatureType, PolicyFeature
         from lerobot.policies.factory import make_policy_config
 
@@ -212,12 +213,7 @@ class LeRobotPolicy:
             frame[self._keys[cam.name]] = (np.array(px) if px is not None
                                            else np.zeros(cam.shape, np.uint8))
             masks[self._keys[cam.name]] = px is not None
-        state = observation.proprio
-        if c.state_indices is not None:
-            if max(c.state_indices) >= state.shape[0]:
-                raise ValueError(f"state_indices reach {max(c.state_indices)} but proprio has "
-                                 f"{state.shape[0]} entries")
-            state = state[list(c.state_indices)]
+        state = observation.proprio_at(c.state_indices)
         if self._state_dim is not None:
             if state.shape[0] != self._state_dim:
                 raise ValueError(f"observation.state must have {self._state_dim} entries, got "
@@ -253,6 +249,14 @@ class LeRobotPolicy:
         return ActionChunk(actions=a, metadata={"lerobot": {"policy_type":
                                                             self.config.policy_type}})
 
+    def save_pretrained(self, path: str) -> None:
+        """Write the policy (config, weights) and its pre/postprocessors into folder ``path``,
+        as lerobot's ``from_pretrained`` loads them: ``pretrained: PATH`` here, or any tool
+        built on lerobot (vla-eval's LeRobot bridge, ``lerobot-eval``)."""
+        self.policy.save_pretrained(path)
+        self.pre.save_pretrained(path)
+        self.post.save_pretrained(path)
+
     def _flush(self):
         """Empty the policy's action queue and return it (None for a policy without one,
         e.g. ACT with temporal ensembling, which computes a chunk every call).
@@ -271,34 +275,3 @@ class LeRobotPolicy:
 
 def _cuda(device) -> list[int]:
     return [device.index or 0] if device.type == "cuda" else []
-
-
-def _torchvision_without_ops() -> None:
-    """Let torchvision's Python layer import where its compiled ops cannot load.
-
-    PyPI's torchvision wheels link CUDA torch; beside the CPU torch wheel their ``_C``
-    library fails to load, and torchvision 0.28's ``_meta_registrations`` then registers
-    fake kernels for ``torchvision::nms`` / ``qnms``, which do not exist, and fails at import.
-    Declaring the two schemas lets it import; lerobot's policies use torchvision's models
-    and layers, never those detection ops (calling one would raise: no kernel).
-    """
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    import torch
-
-    spec = importlib.util.find_spec("torchvision")
-    if spec is None or "torchvision" in sys.modules or spec.origin is None:
-        return
-    libs = sorted(Path(spec.origin).parent.glob("_C*.so"))
-    try:
-        if libs:
-            torch.ops.load_library(str(libs[0]))
-        return
-    except OSError:
-        pass
-    lib = torch.library.Library("torchvision", "FRAGMENT")
-    for op in ("nms", "qnms"):
-        lib.define(f"{op}(Tensor dets, Tensor scores, float iou_threshold) -> Tensor")
-    _torchvision_without_ops.library = lib  # a Library lives as long as its object

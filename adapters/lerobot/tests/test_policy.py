@@ -137,3 +137,27 @@ def test_bad_configs_name_the_cause():
     with pytest.raises(PluginError, match="state_indices pick 2 entries but observation.state "
                        "has 9"):
         act(state_indices=[0, 1])
+
+
+def test_a_saved_checkpoint_loads_back_as_the_same_policy(tmp_path):
+    """save_pretrained → `pretrained: PATH` (lerobot's from_pretrained and processor files)."""
+    a = act()
+    a.save_pretrained(str(tmp_path / "ckpt"))
+    b = make_policy("lerobot", policy_type="act", pretrained=str(tmp_path / "ckpt"),
+                    cameras=CAMERAS)
+    assert (b.spec.horizon, b.spec.action_dim, b.spec.proprio_dim) == (8, 7, 9)
+    assert b.spec.weights == str(tmp_path / "ckpt")
+    for p in (a, b):
+        p.reset(0, "lift")
+    assert np.array_equal(a.act(obs(1)).actions, b.act(obs(1)).actions)
+
+
+def test_torchvision_imports_in_any_program_of_this_environment():
+    """The .pth line of setup.sh: lerobot's torchvision layers import beside CPU torch even
+    where mail_lerobot is not imported first (its compiled ops cannot load there)."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", "import torchvision.models, torchvision.ops.misc"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
