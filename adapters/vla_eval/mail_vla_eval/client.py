@@ -249,12 +249,7 @@ class VlaEvalPolicy:
         payload: dict[str, Any] = {"images": images,
                                    "task_description": observation.instruction}
         if c.state_key is not None:
-            state = observation.proprio
-            if c.state_indices is not None:
-                if max(c.state_indices) >= state.shape[0]:
-                    raise ValueError(f"state_indices reach {max(c.state_indices)} but proprio "
-                                     f"has {state.shape[0]} entries")
-                state = state[list(c.state_indices)]
+            state = observation.proprio_at(c.state_indices)
             payload[c.state_key] = np.asarray(state, np.float64)
         return payload
 

@@ -158,3 +158,26 @@ def test_server_errors_and_absent_servers_are_one_clear_error(serve):
     with pytest.raises(PluginError, match=r"cannot reach vla-eval model server "
                        r"ws://127.0.0.1:1 within 0.3s"):
         client(1, connect_timeout_s=0.3)
+
+
+@pytest.mark.slow
+def test_the_example_arms_file_runs_lift_against_a_vla_eval_server(serve, tmp_path):
+    pytest.importorskip("robosuite")
+    from pathlib import Path
+
+    from mail_sdk.arms import parse_arms
+    from mail_sdk.bench.protocol import BenchConfig, run_bench
+    from mail_sdk.bench.store import ResultsStore
+
+    example = Path(__file__).resolve().parents[3] / "examples/arms/vla-eval.yaml"
+    data = yaml.safe_load(example.read_text())
+    config = data["arms"][0]["policy"]["config"]
+    model = StandIn(chunk_size=config["server_chunk"])
+    config["port"] = serve(model)
+    with ResultsStore(tmp_path / "results.sqlite") as store:
+        summary = run_bench(parse_arms(data), store, BenchConfig(
+            suite="embedded", tasks=("Lift",), scenes=1, workers=0))
+        records = list(store.rollouts())
+    assert not summary.errored and [r.status for r in records] == ["ok"], records
+    assert len(model.calls) == records[0].steps // 8 + (records[0].steps % 8 > 0)
+    assert {len(c["images"]) for c in model.calls} == {2}  # one model call per query
