@@ -108,10 +108,17 @@ class LeRobotPolicy:
 
     def __init__(self, config: "LeRobotPolicy.Config | None" = None, **kwargs: Any) -> None:
         self.config = c = config if config is not None else self.Config(**kwargs)
-        import torch
+        try:
+            import torch
 
-        torchvision_fix.without_ops()
-        from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+            torchvision_fix.without_ops()
+            from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+        except ImportError as e:
+            raise ImportError(
+                f"lerobot cannot be imported in this environment ({e}); it lives in its own: "
+                "`bash adapters/lerobot/setup.sh`, then serve the policy from there, "
+                "`.venv-lerobot/bin/mail serve lerobot --protocol openpi --config CONFIG.yaml`"
+                ", and use the `openpi` policy here (preset: auto)") from None
 
         self._torch = torch
         self._device = torch.device(c.device)

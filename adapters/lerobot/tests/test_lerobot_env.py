@@ -3,6 +3,7 @@
 openpi's protocol, passes `mail check policy` and runs the Lift task of the embedded suite
 with examples/arms/lerobot-act.yaml. Skipped only when .venv-lerobot is absent."""
 
+import importlib.util
 import re
 import subprocess
 import sys
@@ -12,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mail_sdk import make_policy
+from mail_sdk import PluginError, make_policy
 from mail_sdk.check import check_policy
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -20,14 +21,14 @@ VENV = ROOT / ".venv-lerobot"
 ACT = ROOT / "examples/lerobot/act-tiny.yaml"
 ARMS = ROOT / "examples/arms/lerobot-act.yaml"
 
-pytestmark = [
-    pytest.mark.slow,
-    pytest.mark.skipif(not (VENV / "bin/python").exists(),
-                       reason=f"no {VENV.name}: run `bash adapters/lerobot/setup.sh` to build "
-                              "the LeRobot environment these tests use"),
-]
+needs_venv = pytest.mark.skipif(
+    not (VENV / "bin/python").exists(),
+    reason=f"no {VENV.name}: run `bash adapters/lerobot/setup.sh` to build the LeRobot "
+           "environment these tests use")
 
 
+@pytest.mark.slow
+@needs_venv
 def test_in_process_tests_pass_inside_the_lerobot_environment():
     r = subprocess.run([str(VENV / "bin/python"), "-m", "pytest", "-q", "-p",
                         "no:cacheprovider", str(Path(__file__).with_name("test_policy.py"))],
@@ -58,6 +59,8 @@ def server():
     proc.wait(timeout=30)
 
 
+@pytest.mark.slow
+@needs_venv
 def test_served_lerobot_act_passes_mail_check_policy(server):
     p = make_policy("openpi", port=server)  # preset auto: spec from the server
     try:
@@ -71,6 +74,8 @@ def test_served_lerobot_act_passes_mail_check_policy(server):
     assert all(r.ok for r in results), [(r.name, r.message) for r in results if not r.ok]
 
 
+@pytest.mark.slow
+@needs_venv
 def test_lift_runs_with_the_example_arms_file(server, tmp_path):
     arms = yaml.safe_load(ARMS.read_text())
     arms["arms"][0]["policy"]["config"]["port"] = server  # the example's port, chosen free
@@ -84,3 +89,12 @@ def test_lift_runs_with_the_example_arms_file(server, tmp_path):
     assert r.returncode == 0, out[-3000:]
     assert "arm 'lerobot-act'" in out and "1 rollouts run" in out, out[-3000:]
     assert "errored" not in out, out[-3000:]
+
+
+def test_without_lerobot_here_the_policy_says_where_it_lives(manager):
+    pytest.importorskip("mail_lerobot", reason="mail-lerobot is not installed here")
+    if importlib.util.find_spec("lerobot") is not None:
+        pytest.skip("lerobot is importable here")
+    with pytest.raises(PluginError, match=r"lerobot cannot be imported in this environment .*"
+                       r"bash adapters/lerobot/setup.sh.*mail serve lerobot --protocol openpi"):
+        make_policy("lerobot", **yaml.safe_load(ACT.read_text()))

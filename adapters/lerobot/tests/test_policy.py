@@ -161,3 +161,30 @@ def test_torchvision_imports_in_any_program_of_this_environment():
     r = subprocess.run([sys.executable, "-c", "import torchvision.models, torchvision.ops.misc"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+@pytest.mark.parametrize("family", ["pi0", "pi05"])
+def test_pi0_family_masks_the_camera_the_batch_leaves_out(family):
+    """What `supports_masks` rests on, read from lerobot itself: pi0's / pi0.5's own
+    `_preprocess_images` (the model is too big to build here, so it runs on a stand-in self
+    with the features of our batch) turns the camera we leave out into an empty camera with
+    image mask 0 (eq. 11)."""
+    import importlib
+    from types import SimpleNamespace
+
+    module = importlib.import_module(f"lerobot.policies.{family}.modeling_{family}")
+    preprocess = getattr(module, "PI0Policy" if family == "pi0" else "PI05Policy"
+                         )._preprocess_images
+    p = act(missing="mask")  # ACT's features stand in for pi0's
+    assert p.spec.supports_masks
+    me = SimpleNamespace(config=SimpleNamespace(image_features=p.policy.config.image_features,
+                                                image_resolution=(64, 64)),
+                         parameters=lambda: iter([torch.zeros(1)]))
+    images, masks = preprocess(me, p.batch(obs(1, missing={"hand"})))
+    assert [bool(m.item()) for m in masks] == [True, False]  # front seen, hand masked
+    assert torch.all(images[1] == -1)  # the empty camera: SigLIP's padding value
+    with pytest.raises(ValueError, match="All image features are missing"):  # hence B below
+        preprocess(me, {k: v for k, v in p.batch(obs(1)).items()
+                        if not k.startswith("observation.images.")})
+    _, masks = preprocess(me, p.batch(obs(1, missing={"hand", "front"})))
+    assert len(masks) == 2  # B: every camera goes in as a zero image (lerobot needs one)
