@@ -19,7 +19,7 @@ os.environ.setdefault("RAY_AUTH_MODE", "disabled")
 ROOT = Path(__file__).resolve().parent
 TEST_PLUGINS = ROOT / ".test-plugins"
 if not TEST_PLUGINS.is_dir():
-    raise RuntimeError(f"{TEST_PLUGINS} is missing: run `bash scripts/setup.sh` first")
+    raise RuntimeError(f"{TEST_PLUGINS} is missing: run `bash scripts/setup.sh --tests` first")
 _paths = [str(ROOT / d) for d in ("tests/plugin_fixture", "examples/custom_adapter",
                                   "examples/custom_world_model")] + [str(TEST_PLUGINS)]
 sys.path[:0] = _paths

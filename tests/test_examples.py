@@ -24,7 +24,7 @@ from mail_sdk.arms import check_arms, load_arms, parse_arms
 ROOT = Path(__file__).resolve().parent.parent
 ARMS = ROOT / "examples" / "arms"
 MAIL = [sys.executable, "-m", "mail_sdk.cli"]
-INSTALL = "pip install -e examples/custom_adapter -e examples/custom_world_model (scripts/setup.sh)"
+INSTALL = "pip install -e examples/custom_adapter -e examples/custom_world_model (scripts/setup.sh --tests)"
 
 
 def mail(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
