@@ -2,16 +2,17 @@
 
 It is ``mail run`` on the packaged arms file (Base, Clean FT + prediction, Missing-view FT,
 MINT) followed by ``mail report``: the main table and the paired intervals are printed and a
-self-contained HTML report is written. Re-running resumes. The default subset (4 scenes per
-task) took 6 min 42 s on 2 cores; ``--full`` runs every bench scene of every task (38 min 49 s).
+self-contained HTML report is written. Re-running resumes. The default subset (2 scenes per
+task, 248 rollouts) took 4 min 9 s on 2 cores; a slower 2-core machine has taken ~4.5× as long,
+so it is sized to stay near a quarter of an hour there. ``--scenes N`` runs more, ``--full``
+every bench scene of every task (38 min 49 s here).
 """
 
 from __future__ import annotations
 
-import argparse
 from importlib import resources
 
-DEMO_SCENES = 4
+DEMO_SCENES = 2
 # Where each plugin the demo names comes from (folders of this repository).
 PROVIDERS = {("suites", "embedded"): "mail-robosuite[embedded]  (envs/robosuite)",
              ("policies", "reference"): "mail-reference  (policies/reference)",
@@ -72,20 +73,22 @@ def run(args) -> int:
               "predictors/flow -e 'predictors/persistworld[tiny]' -e gates", file=sys.stderr)
         return 2
 
-    scenes = None if args.full else args.scenes
-    run_args = argparse.Namespace(
-        arms_file=arms_file(), suite="embedded", tasks=args.tasks, scenes=scenes, arms=None,
-        cells="all", faults=[], seed=0, workers=args.workers, backend="local", address=None,
-        store=args.store, retry_errored=False, smoke_t_healthy=None, no_progress=False,
-        json=False)
-    code = run_cmd.run(run_args)
+    # Through the real `mail run` / `mail report` parsers: every default is theirs, so the
+    # demo cannot drift from the commands it stands for.
+    from . import build_parser
+
+    parse = build_parser().parse_args
+    run = ["run", arms_file(), "--suite", "embedded", "--store", args.store]
+    run += ["--tasks", args.tasks] if args.tasks else []
+    run += [] if args.full else ["--scenes", str(args.scenes)]
+    run += ["--workers", str(args.workers)] if args.workers is not None else []
+    code = run_cmd.run(parse(run))
     if code not in (0, 4):  # 4: some rollouts errored — still report (they are excluded)
         return code
-    common = dict(store=args.store, arms=None, base="Base", ladder=True, pair=None,
-                  resamples=args.resamples, seed=0, run_seed=None, no_figures=False,
-                  figures=None, figure_prefix="mail")
     html = args.html or str(args.store).rsplit(".", 1)[0] + ".html"
-    report_cmd.run(argparse.Namespace(**common, format="md", output=None, no_tasks=True))
-    report_cmd.run(argparse.Namespace(**common, format="html", output=html, no_tasks=False))
+    report = ["report", args.store, "--base", "Base", "--ladder",
+              "--resamples", str(args.resamples)]
+    report_cmd.run(parse([*report, "--no-tasks"]))
+    report_cmd.run(parse([*report, "--format", "html", "--output", html]))
     print(f"HTML report: {html}")
     return code
