@@ -229,15 +229,20 @@ def load_suite_data(name: str) -> SuiteData:
     """The data of the installed suite ``name`` (a registered :class:`DataSuite`).
 
     Raises:
-        UnknownNameError: unknown suite (the message lists the valid names).
+        UnknownNameError: unknown suite, or one not defined by a suite file (the message lists
+            the valid names).
+        PluginError: the suite's plugin cannot be imported (naming plugin and cause).
         ValueError: the file does not validate (the message names the file and the field).
     """
     from mail_sdk.plugins import get_manager
 
     entries = get_manager().registry("suites")
-    cls = _data_suite_class(entries[name]) if name in entries else None
-    if cls is None:
+    if name not in entries:
         raise UnknownNameError(unknown_name("suite", name, suite_names()))
+    cls = entries[name].resolve()  # a broken plugin says so, rather than "unknown suite"
+    if not (isinstance(cls, type) and issubclass(cls, DataSuite)):
+        raise UnknownNameError(f"suite {name!r} is not defined by a suite file (a DataSuite); "
+                               f"those are: {', '.join(suite_names())}")
     return cls.read_data()
 
 

@@ -89,3 +89,17 @@ def test_bad_suite_file_names_the_field(tmp_path):
                  "tasks: []\n")
     with pytest.raises(ValueError, match=r"bad.yaml: n_bench: Input should be greater than 0"):
         read_suite_file(p)
+
+
+def test_a_broken_suite_plugin_is_named_not_unknown(bare_manager):
+    from mail_sdk.hookspecs import hookimpl
+    from mail_sdk.plugins import PluginError
+
+    class Broken:
+        @hookimpl
+        def register_suites(self, register):
+            register("broken-data", "no_such_module_xyz:Suite")
+
+    bare_manager.register(Broken(), name="broken")
+    with pytest.raises(PluginError, match=r"suite 'broken-data' \(plugin 'broken'.*cannot import"):
+        load_suite_data("broken-data")
