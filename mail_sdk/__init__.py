@@ -20,6 +20,7 @@ from .protocols import (
     Forkable,
     Gate,
     Instructed,
+    NamedProprio,
     Policy,
     PolicySpec,
     Prediction,
@@ -54,7 +55,7 @@ __version__ = "0.1.0"
 __all__ = [
     "CELLS", "ONSETS", "ActionChunk", "CameraSpec", "Cell", "Closeable", "Condition", "Env",
     "EnvSpec", "Forkable", "Frame", "FrozenModel", "Gate", "Instructed", "MailError",
-    "Observation", "Policy", "PolicySpec", "Prediction", "Predictor", "PluginError",
+    "NamedProprio", "Observation", "Policy", "PolicySpec", "Prediction", "Predictor", "PluginError",
     "Privileged", "Provenance", "Role", "Scene", "Suite", "TaskSpec", "Verdict",
     "get_manager", "make_env", "make_gate", "make_policy", "make_predictor", "make_suite",
     "onset_step",

@@ -21,6 +21,7 @@ from .protocols import (
     Env,
     EnvSpec,
     Forkable,
+    NamedProprio,
     Gate,
     Policy,
     PolicySpec,
@@ -270,6 +271,22 @@ def _proprio(env, when: str) -> np.ndarray:
     if p.shape != (env.spec.proprio_dim,) or not np.all(np.isfinite(p)):
         raise CheckFailed(f"proprio() {when} must be {env.spec.proprio_dim} finite numbers, got "
                           f"shape {p.shape}")
+    for part, width in env.spec.proprio_parts.items():
+        if not isinstance(env, NamedProprio):
+            raise CheckFailed("env.spec.proprio_parts offers parts but the env has no "
+                              "proprio_of(parts) (NamedProprio)")
+        try:
+            v = np.asarray(env.proprio_of([part]))
+        except Exception as e:  # noqa: BLE001
+            raise CheckFailed(f"proprio_of([{part!r}]) {when} raised {type(e).__name__}: "
+                              f"{e}") from e
+        if v.shape != (width,) or not np.all(np.isfinite(v)):
+            raise CheckFailed(f"proprio_of([{part!r}]) {when} must be {width} finite numbers "
+                              f"(env.spec.proprio_parts), got shape {v.shape}")
+        if part in env.spec.proprio_layout and not np.array_equal(
+                v, p[slice(*env.spec.proprio_layout[part])]):
+            raise CheckFailed(f"proprio_of([{part!r}]) {when} differs from proprio()'s "
+                              f"proprio_layout slice {env.spec.proprio_layout[part]}")
     return p
 
 
@@ -372,7 +389,7 @@ def check_task(policy, env, task: str, scene=None,
         cameras: the arm's camera mapping for this task (policy name → env camera).
     """
     from .bench.cameras import CameraMapError, camera_view
-    from .bench.engine import EngineError, _policy_cameras
+    from .bench.engine import EngineError, _policy_cameras, _policy_proprio
 
     try:
         env = camera_view(env, cameras, task)
@@ -382,9 +399,15 @@ def check_task(policy, env, task: str, scene=None,
     s, e = policy.spec, env.spec
     if s.action_dim != e.action_dim:
         raise CheckFailed(f"policy action_dim {s.action_dim} ≠ env action_dim {e.action_dim}")
-    if s.proprio_dim is not None and s.proprio_dim != e.proprio_dim:
+    try:
+        read_parts = _policy_proprio(s, env)
+    except EngineError as err:
+        raise CheckFailed(str(err)) from None
+    if read_parts is None and s.proprio_dim is not None and s.proprio_dim != e.proprio_dim:
         raise CheckFailed(f"policy proprio_dim {s.proprio_dim} ≠ env proprio_dim "
-                          f"{e.proprio_dim} (layout: {e.proprio_layout})")
+                          f"{e.proprio_dim} (layout: {e.proprio_layout}); a policy can name "
+                          f"the parts it reads (PolicySpec.proprio_parts) from those the env "
+                          f"offers: {sorted(e.proprio_parts) or 'none'}")
     if scene is None:
         return
     env.reset(scene)
@@ -392,6 +415,11 @@ def check_task(policy, env, task: str, scene=None,
     if proprio.shape != (e.proprio_dim,):
         raise CheckFailed(f"env proprio has shape {proprio.shape}, its spec says "
                           f"({e.proprio_dim},)")
+    if read_parts is not None:
+        try:
+            proprio = read_parts()
+        except EngineError as err:
+            raise CheckFailed(str(err)) from None
     pixels = env.render([c.name for c in cams])
     frames = {}
     for c in cams:

@@ -41,10 +41,11 @@ def serve(path: str) -> int:
         info = suite_info(suite)
         if req["task"] is not None:
             env = suite.make_env(req["task"])
-            from .protocols import Forkable, Instructed
+            from .protocols import Forkable, Instructed, NamedProprio
 
             info.update(spec=env.spec, forkable=isinstance(env, Forkable),
-                        instructed=isinstance(env, Instructed))
+                        instructed=isinstance(env, Instructed),
+                        named_proprio=isinstance(env, NamedProprio))
     except Exception as e:  # noqa: BLE001 — reported to the parent, which names this python
         ch.send({"error": _error(e)})
         return 1

@@ -16,7 +16,8 @@ from .types import ActionChunk, CameraSpec, FrozenModel, Observation, Role
 __all__ = [
     "PolicySpec", "EnvSpec", "TaskSpec", "Scene", "Prediction", "Verdict",
     "Policy", "Predictor", "Gate", "Env", "Suite",
-    "Forkable", "Instructed", "Privileged", "Closeable", "SceneStored", "members",
+    "Forkable", "Instructed", "NamedProprio", "Privileged", "Closeable", "SceneStored",
+    "members",
 ]
 
 
@@ -27,6 +28,11 @@ class PolicySpec(FrozenModel):
     action_dim: int = Field(gt=0)
     horizon: int = Field(gt=0, description="action horizon h of a chunk")
     proprio_dim: int | None = None
+    proprio_parts: tuple[str, ...] | None = Field(
+        None, description="named proprio parts the policy reads, in this order (e.g. "
+        "('joint_pos', 'gripper_qpos')), assembled by the engine from what the env offers "
+        "(EnvSpec.proprio_parts); None: the env's default proprio vector"
+    )
     supports_masks: bool = Field(
         False, description="missing cameras are masked out (eq. 11): their pixels cannot matter"
     )
@@ -45,6 +51,12 @@ class EnvSpec(FrozenModel):
     proprio_layout: dict[str, tuple[int, int]] = Field(
         default_factory=dict,
         description="named [start, stop) slices of proprio, e.g. eef_pos, eef_quat, base_pos, base_yaw",
+    )
+    proprio_parts: dict[str, int] = Field(
+        default_factory=dict,
+        description="named parts the env assembles on request (NamedProprio) with their "
+        "widths: its layout's slices and extras such as joint_pos; the default proprio "
+        "vector stays as proprio_layout says",
     )
     control_hz: float = 20.0
 
@@ -179,6 +191,16 @@ class Instructed(Protocol):
     the policy gets it instead of the task's."""
 
     def instruction(self) -> str: ...
+
+
+@runtime_checkable
+class NamedProprio(Protocol):
+    """An env that assembles proprioception from named parts (``EnvSpec.proprio_parts``) for a
+    policy that names the parts it reads (``PolicySpec.proprio_parts``), e.g. joint positions
+    that its default vector lacks."""
+
+    def proprio_of(self, parts: Sequence[str]) -> np.ndarray:
+        """The named parts, concatenated in the order given."""
 
 
 @runtime_checkable

@@ -18,6 +18,7 @@ an errored rollout and the next rollout gets a fresh child. One env per child pr
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import shutil
 import socket
@@ -381,7 +382,8 @@ class RemoteSuite:
             raise EnvChildError(f"{child.who}: the scene store of suite {self.name!r} changed "
                                 "while the run was starting (digest "
                                 f"{info['scene_digest'][:16]} vs {self._digest[:16]})")
-        cls = _PROXIES[(bool(info["forkable"]), bool(info["instructed"]))]
+        cls = _proxy(bool(info["forkable"]), bool(info["instructed"]),
+                     bool(info["named_proprio"]))
         return cls(child, EnvSpec.model_validate(info["spec"]), task)
 
 
@@ -441,16 +443,24 @@ class _Instructed:
         return self._call("instruction")
 
 
-_PROXIES: dict[tuple[bool, bool], type] = {
-    (fork, instr): type("RemoteEnv" + "Forkable" * fork + "Instructed" * instr,
-                        tuple(b for b, on in ((_Forkable, fork), (_Instructed, instr)) if on)
-                        + (RemoteEnv,), {"__module__": __name__})
-    for fork in (False, True) for instr in (False, True)}
+class _NamedProprio:
+    """Proprio by named parts, present only when the child's env is NamedProprio."""
+
+    def proprio_of(self, parts: Sequence[str]) -> np.ndarray:
+        return self._call("proprio_of", list(parts))
+
+
+@functools.cache
+def _proxy(*flags: bool) -> type:
+    """The RemoteEnv class with exactly the optional protocols the child's env declares."""
+    mixins = tuple(m for m, on in zip((_Forkable, _Instructed, _NamedProprio), flags) if on)
+    return type("RemoteEnv" + "".join(m.__name__[1:] for m in mixins), mixins + (RemoteEnv,),
+                {"__module__": __name__})
 
 
 def serve_ops(env: Any) -> dict[str, Callable[..., Any]]:
     """The calls a child answers for ``env`` (mail_sdk.envd); nothing else can be invoked."""
-    from .protocols import Forkable, Instructed
+    from .protocols import Forkable, Instructed, NamedProprio
 
     ops: dict[str, Callable[..., Any]] = {
         "reset": lambda scene: env.reset(Scene.model_validate(scene)),
@@ -465,6 +475,8 @@ def serve_ops(env: Any) -> dict[str, Callable[..., Any]]:
         ops["restore"] = env.restore
     if isinstance(env, Instructed):
         ops["instruction"] = lambda: str(env.instruction())
+    if isinstance(env, NamedProprio):
+        ops["proprio_of"] = lambda parts: np.asarray(env.proprio_of(parts))
     return ops
 
 

@@ -26,7 +26,7 @@ import threading
 import time
 import traceback
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from pydantic import Field
@@ -34,7 +34,8 @@ from pydantic import Field
 from ..arms import Arm, ArmsError, Deadlines, PluginRef, RouteSpec, plugin_refs
 from ..errors import MailError
 from ..plugins import SINGULAR
-from ..protocols import Closeable, Env, EnvSpec, Instructed, Privileged, Scene, TaskSpec
+from ..protocols import (Closeable, Env, EnvSpec, Instructed, NamedProprio, PolicySpec,
+                         Privileged, Scene, TaskSpec)
 from ..records import RolloutKey, RolloutRecord
 from ..routing import Route, RouteRecord, Router, RoutingError
 from ..schedules import FaultSchedule
@@ -265,6 +266,32 @@ def _policy_cameras(policy_cams: tuple[CameraSpec, ...], env: EnvSpec) -> tuple[
     return tuple(out)
 
 
+def _policy_proprio(pspec: PolicySpec, env: Env) -> Callable[[], np.ndarray] | None:
+    """The named proprio parts the policy reads, as a reader checked here (once, before step
+    0) against what the env offers; ``None`` when it reads the env's default vector."""
+    parts = pspec.proprio_parts
+    if parts is None:
+        return None
+    offered = env.spec.proprio_parts if isinstance(env, NamedProprio) else {}
+    unknown = [p for p in parts if p not in offered]
+    if unknown:
+        raise EngineError(f"policy reads proprio part(s) {unknown}, which the env does not "
+                          f"offer; it offers: {sorted(offered) or 'none (not NamedProprio)'}")
+    dim = sum(offered[p] for p in parts)
+    if pspec.proprio_dim is not None and pspec.proprio_dim != dim:
+        raise EngineError(f"policy proprio_dim {pspec.proprio_dim} ≠ {dim}, the width of its "
+                          f"proprio_parts {list(parts)} in this env")
+    parts = list(parts)
+
+    def read() -> np.ndarray:
+        p = np.asarray(env.proprio_of(parts), dtype=np.float64)
+        if p.shape != (dim,):
+            raise EngineError(f"env.proprio_of({parts}) returned shape {p.shape}; the env's "
+                              f"proprio_parts say ({dim},)")
+        return p
+    return read
+
+
 def run_rollout(env: Env, policy, router: Router, job: RolloutJob,
                 where: list[str] | None = None) -> RolloutResult:
     """Run one episode of ``job`` on ``env`` with ``policy`` behind ``router``.
@@ -293,6 +320,7 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
     if pspec.action_dim != espec.action_dim:
         raise EngineError(f"policy action_dim {pspec.action_dim} ≠ env action_dim "
                           f"{espec.action_dim}")
+    read_proprio = _policy_proprio(pspec, env)
     h = pspec.horizon
     if job.arm.horizon is not None and job.arm.horizon != h:
         raise EngineError(f"arm {job.arm.name!r}: horizon is {job.arm.horizon} but the policy "
@@ -418,6 +446,9 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
             ex = (np.stack(executed) if executed else np.zeros((0, espec.action_dim)))
             at[0] = f"routing at query {q} (step {t})"
             seen, rrecs = router.route(obs, ex)
+            if read_proprio is not None:  # routes keep the env's layout; the policy its parts
+                at[0] = f"proprio_of at query {q} (step {t})"
+                seen = Observation(**{**dict(seen), "proprio": read_proprio()})
             at[0] = f"policy.act at query {q} (step {t})"
             p0 = time.perf_counter()
             chunk = policy.act(seen)

@@ -83,6 +83,10 @@ class LeRobotPolicy:
         image_keys: dict[str, str] = Field(
             default_factory=dict, description="camera → image feature (`observation.images.` "
             "is prepended if absent); default: the camera's own name")
+        proprio_parts: tuple[str, ...] | None = Field(
+            None, description="named env proprio parts (EnvSpec.proprio_parts, e.g. "
+            "[joint_pos, gripper_qpos]) forming the vector state_indices index; default: "
+            "the env's own vector")
         state_indices: tuple[int, ...] | None = Field(
             None, description="proprio entries forming observation.state; None: all")
         state_dim: int | None = Field(None, gt=0, description="random init: observation.state "
@@ -154,7 +158,7 @@ class LeRobotPolicy:
         self.spec = PolicySpec(
             cameras=c.cameras, action_dim=int(cfg.output_features["action"].shape[0]),
             horizon=horizon, proprio_dim=None if c.state_indices is not None else self._state_dim,
-            supports_masks=self._masks, weights=weights)
+            proprio_parts=c.proprio_parts, supports_masks=self._masks, weights=weights)
         self._seed = 0
 
     # -- construction --------------------------------------------------------------------

@@ -79,6 +79,10 @@ class OpenPIPolicy:
         cameras: tuple[CameraSpec, ...] | None = Field(
             None, description="cameras (name, role, size of the frames the env renders)")
         keys: OpenPIKeys | None = None
+        proprio_parts: tuple[str, ...] | None = Field(
+            None, description="named env proprio parts (EnvSpec.proprio_parts, e.g. "
+            "[joint_pos, gripper_qpos] for the droid preset) that form the proprio vector "
+            "state_indices and state slices index; default: the env's own vector")
         state_indices: tuple[int, ...] | None = Field(
             None, description="proprio entries that form observation/state, in order")
         state_dim: int | None = Field(None, gt=0)
@@ -117,7 +121,7 @@ class OpenPIPolicy:
         self.spec = PolicySpec(
             cameras=p.cameras, action_dim=p.action_dim, horizon=p.horizon,
             proprio_dim=p.state_dim if p.state_indices is None else None,
-            supports_masks=p.supports_masks, weights=p.weights)
+            proprio_parts=c.proprio_parts, supports_masks=p.supports_masks, weights=p.weights)
 
     # -- configuration -------------------------------------------------------------------
     def _resolve(self, metadata: dict) -> _Plan:

@@ -113,6 +113,24 @@ def test_openpi_server_is_reachable_through_its_preset(preset):
     pi.close()
 
 
+def test_droid_state_from_the_envs_joint_positions():
+    """DROID's server wants joint positions (7) + gripper (1): the arm names the env's proprio
+    parts (issue 20) and picks 8 of them; the spec carries the parts, so the engine assembles
+    them (and checks them against the env) before every query."""
+    read, (h, d), _ = SERVERS["droid"]
+    policy = InputsLike(read, h, d)
+    pi = OpenPIPolicy(port=start_openpi_server(policy), preset="droid", connect_timeout_s=10,
+                      proprio_parts=["joint_pos", "gripper_qpos"],
+                      state_indices=list(range(8)))
+    assert pi.spec.proprio_parts == ("joint_pos", "gripper_qpos")
+    assert pi.spec.proprio_dim is None  # 9 parts' entries, 8 of them sent
+    obs = observation(PRESETS["droid"]["cameras"], 9)
+    pi.reset(0, obs.instruction)
+    pi.act(obs)
+    np.testing.assert_array_equal(policy.seen[-1][1], obs.proprio[:8])
+    pi.close()
+
+
 def test_a_preset_of_your_own_in_config():
     """The documented way to add a layout: preset custom with the fields (here DROID's
     layout under other names, with a nested image path and a 3-key state)."""

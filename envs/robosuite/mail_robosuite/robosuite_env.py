@@ -116,12 +116,15 @@ class RobosuiteEnv:
         self._step = 0
         self.scene: Scene | None = None
         self.rs = self._make_robosuite()
+        self._bind()
         self.spec = EnvSpec(
             cameras=tuple(CameraSpec(name=n, role=r, height=self._size, width=self._size)
                           for n, r in self.task.cameras.items()),
             action_dim=int(self.rs.action_dim), proprio_dim=self.PROPRIO_DIM,
-            proprio_layout=dict(self.PROPRIO_LAYOUT), control_hz=self.data.control_hz)
-        self._bind()
+            proprio_layout=dict(self.PROPRIO_LAYOUT), control_hz=self.data.control_hz,
+            proprio_parts={**{k: b - a for k, (a, b) in self.PROPRIO_LAYOUT.items()},
+                           "joint_pos": len(self._joint_qpos_idx),
+                           "joint_vel": len(self._joint_qvel_idx)})
         self.model_xml = self._normalized_xml()
         self.model_sha256 = hashlib.sha256(self.model_xml.encode()).hexdigest()
         if self.store is not None and self.store.exists() and not self.data.per_scene_model:
@@ -194,6 +197,9 @@ class RobosuiteEnv:
         self.robot = robot
         self._eef_site = robot.eef_site_id["right"]
         self._gripper_qpos_idx = list(robot._ref_gripper_joint_pos_indexes["right"])
+        # the arm's joints, as robosuite's robot0_joint_pos / robot0_joint_vel observables read
+        self._joint_qpos_idx = list(robot._ref_joint_pos_indexes)
+        self._joint_qvel_idx = list(robot._ref_joint_vel_indexes)
         names = set(rs.sim.model.camera_names)
         missing = [c for c in self.task.cameras if c not in names]
         if missing:
@@ -287,6 +293,23 @@ class RobosuiteEnv:
         return np.concatenate([d.site_xpos[self._eef_site],
                                quat_xyzw(d.site_xmat[self._eef_site]),
                                d.qpos[self._gripper_qpos_idx]])
+
+    def proprio_of(self, parts: Sequence[str]) -> np.ndarray:
+        """Named parts (``spec.proprio_parts``) concatenated in order: the layout's slices of
+        ``proprio()`` and the arm's ``joint_pos`` / ``joint_vel`` (NamedProprio)."""
+        d, layout, base, out = self.d, self.PROPRIO_LAYOUT, None, []
+        for p in parts:
+            if p in layout:
+                base = self.proprio() if base is None else base
+                out.append(base[slice(*layout[p])])
+            elif p == "joint_pos":
+                out.append(d.qpos[self._joint_qpos_idx])
+            elif p == "joint_vel":
+                out.append(d.qvel[self._joint_qvel_idx])
+            else:
+                raise KeyError(f"proprio part {p!r} is not offered; parts: "
+                               f"{', '.join(self.spec.proprio_parts)}")
+        return np.concatenate(out) if out else np.zeros(0)
 
     def _base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The arm controller's base frame (OSC deltas are expressed in it; moves with a

@@ -154,3 +154,32 @@ def test_scene_from_another_suite_is_refused(lift):
     other = Scene(suite="robocasa365-atomic-seen", task="Lift", index=0, seed=1)
     with pytest.raises(ValueError, match="cannot be reset"):
         lift.reset(other)
+
+
+@pytest.mark.parametrize("task", ["Lift", "Door"])
+def test_named_proprio_parts_are_robosuites_own_observables(embedded, task):
+    """Issue 20: joint positions on request (named parts), the default 9-D layout unchanged.
+    Each part equals robosuite's own observable of that name (robot0_joint_pos, …) on
+    random steps, and each layout part equals its slice of ``proprio()``."""
+    from mail_sdk.protocols import NamedProprio
+
+    env = embedded.make_env(task)
+    try:
+        assert isinstance(env, NamedProprio)
+        assert env.spec.proprio_dim == 9 and env.spec.proprio_parts == {
+            "eef_pos": 3, "eef_quat": 4, "gripper_qpos": 2, "joint_pos": 7, "joint_vel": 7}
+        env.reset(embedded.scenes(task)[0])
+        sensors = {part: env.rs._observables[f"robot0_{part}"]._sensor for part in
+                   ("joint_pos", "joint_vel", "gripper_qpos")}
+        for a in np.random.default_rng(1).uniform(-1, 1, (6, 7)):
+            env.step(a)
+            p = env.proprio()
+            for part, sensor in sensors.items():
+                assert np.array_equal(env.proprio_of([part]), sensor({})), part
+            got = env.proprio_of(["joint_pos", "eef_pos", "gripper_qpos"])
+            assert np.array_equal(got, np.concatenate([sensors["joint_pos"]({}), p[0:3],
+                                                       p[7:9]]))
+        with pytest.raises(KeyError, match="'torque' is not offered"):
+            env.proprio_of(["torque"])
+    finally:
+        env.close()

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mail_sdk import Forkable, Instructed
+from mail_sdk import Forkable, Instructed, NamedProprio
 from mail_sdk.remote_env import EnvChildError, RemoteSuite
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -51,6 +51,9 @@ def test_frames_digests_and_snapshots_cross_the_boundary_unchanged(env_python, e
             lift_env.step(a)
         assert env.state_digest() == lift_env.state_digest()
         assert np.array_equal(env.proprio(), lift_env.proprio())
+        assert isinstance(env, NamedProprio)  # declared across the boundary (issue 20)
+        parts = ["joint_pos", "gripper_qpos", "joint_vel"]
+        assert np.array_equal(env.proprio_of(parts), lift_env.proprio_of(parts))
         far, near = env.render(cams), lift_env.render(cams)
         assert all(np.array_equal(far[c], near[c]) for c in cams)
         snap = env.snapshot()
