@@ -36,8 +36,32 @@ SINGULAR = {"policies": "policy", "predictors": "predictor", "gates": "gate", "e
 
 __all__ = [
     "PluginError", "Registered", "PluginManager", "PluginSet", "get_manager", "set_manager",
-    "make_policy", "make_predictor", "make_gate", "make_env", "make_suite",
+    "make_policy", "make_predictor", "make_gate", "make_env", "make_suite", "shared",
+    "file_key",
 ]
+
+
+_SHARED: dict[Any, Any] = {}
+
+
+def shared(key: Any, load: Callable[[], Any]) -> Any:
+    """``load()`` once per process for ``key``, then the same object: heavy read-only
+    resources (a checkpoint's weights on a GPU) that every instance of a plugin made in this
+    process shares. A Ray GPU host makes one policy or world-model instance per rollout
+    worker (each with its own episode state); with this, their weights are loaded once per
+    GPU. ``key`` must name the content (e.g. the file's digest), not only its path."""
+    if key not in _SHARED:
+        _SHARED[key] = load()
+    return _SHARED[key]
+
+
+def file_key(path: Any, *extra: Any) -> tuple:
+    """A ``shared`` key for a file's content: its resolved path and SHA-256, plus ``extra``."""
+    import hashlib
+    from pathlib import Path
+
+    p = Path(path).resolve()
+    return (str(p), hashlib.sha256(p.read_bytes()).hexdigest(), *extra)
 
 
 class PluginError(MailError):

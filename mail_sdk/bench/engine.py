@@ -555,13 +555,17 @@ class Worker:
     Args:
         manager: the plugin manager (default: the process-wide one).
         watch: enforces the arms' deadlines on plugin calls (default: in this process).
+        hosted: ``(kind, ref, slot) → plugin or None``: a plugin made elsewhere (a Ray GPU
+            host, ``execution.GpuPlacement``) instead of here; ``None`` makes it here.
     """
 
-    def __init__(self, manager=None, watch: Watch | None = None):
+    def __init__(self, manager=None, watch: Watch | None = None,
+                 hosted: Callable[[str, PluginRef, tuple], Any] | None = None):
         from ..plugins import get_manager
 
         self.manager = manager or get_manager()
         self.watch = watch or Watch()
+        self.hosted = hosted
         self._suites: dict[str, Any] = {}
         self._env_key: tuple[str, str] | None = None
         self._env: Env | None = None
@@ -597,7 +601,10 @@ class Worker:
         obj = self._plugins.get(key)
         if obj is None:
             with self.watch.call(SINGULAR[kind], ref.name, "make"):
-                obj = self._plugins[key] = self.manager.make(kind, ref.name, **ref.config)
+                obj = self.hosted(kind, ref, slot) if self.hosted else None  # on a GPU host
+                if obj is None:
+                    obj = self.manager.make(kind, ref.name, **ref.config)
+                self._plugins[key] = obj
         return obj
 
     def _route(self, spec: RouteSpec | None, role: Role, slot: str) -> Route | None:

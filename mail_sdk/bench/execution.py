@@ -15,6 +15,7 @@ In this process (``--workers 0``) and on Ray actors the deadline interrupts the 
 
 from __future__ import annotations
 
+import json
 import multiprocessing as mp
 import os
 import shutil
@@ -22,14 +23,20 @@ import signal
 import tempfile
 import threading
 import time
+import uuid
 from multiprocessing import resource_tracker
 from multiprocessing.connection import wait as mp_wait
-from typing import Protocol
+from typing import Any, Protocol
+
+from pydantic import Field
 
 from ..plugins import PluginSet
+from ..protocols import Closeable, Forkable, Privileged
+from ..types import FrozenModel
 from .engine import RolloutJob, RolloutResult, Watch, Worker, _errored
 
-__all__ = ["Executor", "SerialExecutor", "LocalPoolExecutor", "RayExecutor", "make_executor"]
+__all__ = ["Executor", "SerialExecutor", "LocalPoolExecutor", "RayExecutor", "GpuPlacement",
+           "make_executor"]
 
 
 class Executor(Protocol):
@@ -270,16 +277,147 @@ class LocalPoolExecutor:
             p.conn.close()
 
 
-class _RayWorker:
-    """A Ray actor holding one ``Worker`` (one env per actor process)."""
+class GpuPlacement(FrozenModel):
+    """Where the GPU-side plugins of a Ray run live (``mail run --policy-gpus``).
+
+    Every arm's policy — and the predictors named in ``predictors`` (world models) — runs on a
+    *GPU host*, a Ray actor holding ``gpus`` GPUs, instead of in the rollout workers. A host
+    makes one instance per rollout worker (each keeps its own episode state, so outcomes are
+    those of an in-worker run) and plugins share their weights in it
+    (``mail_sdk.plugins.shared``): a checkpoint is loaded once per host, not once per worker.
+    Rollout workers ask for no GPU and see none (``CUDA_VISIBLE_DEVICES`` is empty), so a
+    simulator never competes with a policy for GPU memory. A privileged policy (a scripted
+    expert reading the simulator) stays with its env.
+    """
+
+    gpus: float = Field(1.0, gt=0, description="GPUs per host (a fraction shares one GPU)")
+    hosts: int | None = Field(None, ge=1, description="default: the cluster's GPUs / gpus")
+    predictors: tuple[str, ...] = Field((), description="predictor plugins hosted too")
+
+
+# Optional behaviour a hosted plugin may declare; its proxy has exactly those methods.
+_OPTIONAL = {"Forkable": Forkable, "Closeable": Closeable}
+
+
+class _PluginHost:
+    """A Ray actor on a GPU: the plugin instances of the rollout workers assigned to it."""
 
     def __init__(self, threads: str, plugins: PluginSet | None):
         for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
             os.environ.setdefault(var, threads)
-        self.worker = Worker(plugins.manager() if plugins else None)
+        from ..plugins import get_manager
+
+        self.manager = plugins.manager() if plugins else get_manager()
+        self._objs: dict[str, Any] = {}
+
+    def make(self, key: str, kind: str, name: str, config: dict):
+        """(spec, optional protocols) of a new instance, or ``None`` if it must stay local."""
+        obj = self.manager.make(kind, name, **config)
+        if isinstance(obj, Privileged):
+            return None
+        self._objs[key] = obj
+        return (getattr(obj, "spec", None),
+                tuple(n for n, proto in _OPTIONAL.items() if isinstance(obj, proto)))
+
+    def call(self, key: str, method: str, args: tuple) -> Any:
+        obj = self._objs[key]
+        try:
+            return getattr(obj, method)(*args)
+        finally:
+            if method == "close":
+                del self._objs[key]
+
+    def placement(self) -> dict:
+        from ..plugins import _SHARED
+
+        return _placement(instances=len(self._objs), shared=len(_SHARED))
+
+
+def _placement(**extra: Any) -> dict:
+    import ray
+
+    ctx = ray.get_runtime_context()
+    return {"node": ctx.get_node_id(), "gpus": [str(g) for g in ray.get_gpu_ids()],
+            "cuda_visible_devices": os.environ.get("CUDA_VISIBLE_DEVICES"), "pid": os.getpid(),
+            **extra}
+
+
+class _Hosted:
+    """A plugin on a GPU host, called from a rollout worker (methods made by ``_proxy``)."""
+
+    def __init__(self, host, key: str, spec: Any):
+        self._host, self._key = host, key
+        if spec is not None:
+            self.spec = spec
+
+    def _call(self, method: str, *args: Any) -> Any:
+        return _get(self._host.call.remote(self._key, method, args))
+
+
+def _get(ref) -> Any:
+    """``ray.get`` raising the plugin's own error, not Ray's wrapper of it."""
+    import ray
+
+    try:
+        return ray.get(ref)
+    except ray.exceptions.RayTaskError as e:
+        raise (e.cause if isinstance(e.cause, BaseException) else e) from None
+
+
+def _proxy(kind: str, optional: tuple[str, ...]) -> type:
+    from ..protocols import Policy, Predictor, members
+
+    protos = [{"policies": Policy, "predictors": Predictor}[kind]] + \
+        [_OPTIONAL[n] for n in optional]
+    methods = dict.fromkeys(m for p in protos for m in members(p) if m != "spec")
+
+    def forward(method: str):
+        def call(self, *args):
+            return self._call(method, *args)
+        call.__name__ = method
+        return call
+
+    return type("Hosted" + protos[0].__name__, (_Hosted,), {m: forward(m) for m in methods})
+
+
+class _RayWorker:
+    """A Ray actor holding one ``Worker`` (one env per actor process); with a GPU host, the
+    policies and hosted predictors it uses live there."""
+
+    def __init__(self, threads: str, plugins: PluginSet | None, host=None,
+                 placement: GpuPlacement | None = None):
+        for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+            os.environ.setdefault(var, threads)
+        self._host, self._gpu = host, placement
+        self._session = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        self.worker = Worker(plugins.manager() if plugins else None,
+                             hosted=self._hosted if host is not None else None)
+
+    def _hosted(self, kind: str, ref, slot: tuple):
+        if kind != "policies" and not (kind == "predictors" and ref.name in
+                                       self._gpu.predictors):
+            return None
+        key = json.dumps([self._session, kind, ref.name, ref.config, list(slot)],
+                         sort_keys=True, default=str)
+        made = _get(self._host.make.remote(key, kind, ref.name, ref.config))
+        if made is None:
+            return None
+        spec, optional = made
+        return _proxy(kind, optional)(self._host, key, spec)
 
     def run(self, job: RolloutJob) -> RolloutResult:
         return self.worker.run(job)
+
+    def placement(self) -> dict:
+        return _placement()
+
+
+def _forwarded_env() -> dict[str, str]:
+    """What a rollout worker on any node must see of this driver's environment: the SDK's
+    own variables (MAIL_ENV_PYTHON, MAIL_TAP, …) and the GL platform. A cluster started
+    elsewhere (``--address``) does not inherit them otherwise."""
+    return {k: v for k, v in os.environ.items()
+            if k.startswith("MAIL_") or k in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
 
 
 class RayExecutor:
@@ -294,7 +432,8 @@ class RayExecutor:
     """
 
     def __init__(self, n: int | None = None, address: str | None = None,
-                 temp_dir: str | None = None, plugins: PluginSet | None = None):
+                 temp_dir: str | None = None, plugins: PluginSet | None = None,
+                 gpu: GpuPlacement | None = None):
         try:
             import ray
         except ImportError:
@@ -305,6 +444,7 @@ class RayExecutor:
         if not ray.is_initialized():
             # A local cluster must not write an auth token into the user's home (measured).
             os.environ.setdefault("RAY_AUTH_MODE", "disabled")
+            self._own = True  # this executor connected: it disconnects (or stops) at the end
             if address:
                 ray.init(address=address, log_to_driver=False)
             else:
@@ -312,16 +452,39 @@ class RayExecutor:
                     temp_dir = self._tmp = tempfile.mkdtemp(prefix="mail-ray-")
                 ray.init(num_cpus=n or os.cpu_count() or 1, include_dashboard=False,
                          _temp_dir=temp_dir, log_to_driver=False)
-                self._own = True
-        self.n_workers = n or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        self._cls = ray.remote(num_cpus=1)(_RayWorker)
+        resources = ray.cluster_resources()
+        self.n_workers = n or max(1, int(resources.get("CPU", 1)))
+        env = _forwarded_env() | {"CUDA_VISIBLE_DEVICES": ""}  # workers never see a GPU
+        self._cls = ray.remote(num_cpus=1, num_gpus=0,
+                               runtime_env={"env_vars": env})(_RayWorker)
         threads = _threads_per_worker(self.n_workers)
         self._threads = threads
         self._plugins = plugins.sendable() if plugins else None
-        self._actors = [self._cls.remote(threads, self._plugins) for _ in range(self.n_workers)]
+        self.gpu = gpu
+        self._hosts: list = []
+        if gpu is not None:
+            have = float(resources.get("GPU", 0))
+            k = gpu.hosts or max(1, int(have // gpu.gpus))
+            if k * gpu.gpus > have:
+                self.shutdown()
+                raise RuntimeError(f"--policy-gpus: {k} GPU host(s) of {gpu.gpus} GPU(s) need "
+                                   f"{k * gpu.gpus:g} GPUs; the cluster has {have:g}")
+            host = ray.remote(num_cpus=0, num_gpus=gpu.gpus,
+                              runtime_env={"env_vars": _forwarded_env()})(_PluginHost)
+            self._hosts = [host.remote(threads, self._plugins) for _ in range(k)]
+        self._actors = [self._actor(i) for i in range(self.n_workers)]
         self._jobs: dict[int, RolloutJob | None] = {i: None for i in range(self.n_workers)}
         self._tasks: dict[int, tuple[str, str] | None] = {i: None for i in range(self.n_workers)}
         self._refs: dict = {}
+
+    def _actor(self, i: int):
+        host = self._hosts[i % len(self._hosts)] if self._hosts else None
+        return self._cls.remote(self._threads, self._plugins, host, self.gpu)
+
+    def placement(self) -> dict[str, list[dict]]:
+        """Where each rollout worker and GPU host runs: node, GPU ids, CUDA_VISIBLE_DEVICES."""
+        return {"workers": self.ray.get([a.placement.remote() for a in self._actors]),
+                "hosts": self.ray.get([h.placement.remote() for h in self._hosts])}
 
     def idle(self) -> list[int]:
         return [i for i, j in self._jobs.items() if j is None]
@@ -348,12 +511,12 @@ class RayExecutor:
             except Exception as e:  # noqa: BLE001 — the actor died: errored, replace it
                 out.append((job, _errored(job, f"ray worker failed: {type(e).__name__}: {e}",
                                           0.0)))
-                self._actors[w] = self._cls.remote(self._threads, self._plugins)
+                self._actors[w] = self._actor(w)
                 self._tasks[w] = None
         return out
 
     def shutdown(self) -> None:
-        for a in self._actors:
+        for a in [*getattr(self, "_actors", ()), *self._hosts]:
             try:
                 self.ray.kill(a)
             except Exception:  # noqa: BLE001
@@ -365,14 +528,16 @@ class RayExecutor:
 
 
 def make_executor(backend: str, workers: int | None, address: str | None = None,
-                  manager=None) -> Executor:
+                  manager=None, gpu: GpuPlacement | None = None) -> Executor:
     """``local`` (``workers`` = 0: this process), or ``ray``. Workers in other processes
     rebuild ``manager``'s plugin set, so a run's recorded plugins are what its workers used."""
     from ..plugins import get_manager
 
     m = manager or get_manager()
     if backend == "local":
+        if gpu is not None:
+            raise ValueError("GPU placement (--policy-gpus) needs the ray backend")
         return SerialExecutor(m) if workers == 0 else LocalPoolExecutor(workers, m.plugin_set())
     if backend == "ray":
-        return RayExecutor(workers or None, address, plugins=m.plugin_set())
+        return RayExecutor(workers or None, address, plugins=m.plugin_set(), gpu=gpu)
     raise ValueError(f"unknown backend {backend!r}; backends are local, ray")

@@ -38,7 +38,7 @@ from ..schedules import FaultSchedule
 from ..types import CELLS, Cell, Condition, FrozenModel
 from .audit import audit_prefix
 from .engine import RolloutJob, RolloutResult, Trace, Worker, policy_seed
-from .execution import Executor, make_executor
+from .execution import Executor, GpuPlacement, make_executor
 from .store import ResultsStore
 
 __all__ = ["BenchConfig", "RunSummary", "run_bench", "plan_units", "BenchError", "SMOKE",
@@ -78,6 +78,8 @@ class BenchConfig(FrozenModel):
         backend: ``local`` (process pool) or ``ray``.
         workers: worker processes; ``None`` = number of cores, 0 = this process.
         address: Ray cluster address (``None``: start a local cluster).
+        gpu: with the ray backend, policies (and world-model predictors) on GPU hosts,
+            rollout workers without a GPU (``execution.GpuPlacement``).
         retry_errored: re-run rollouts recorded as errored (e.g. after restarting a server).
         smoke_t_healthy: smoke mode — give scenes whose healthy rollout failed their fault
             rollouts anyway, onsets from this assumed completion step (flagged, never scored).
@@ -94,6 +96,7 @@ class BenchConfig(FrozenModel):
     backend: str = "local"
     workers: int | None = Field(None, ge=0)
     address: str | None = None
+    gpu: GpuPlacement | None = None
     retry_errored: bool = False
     smoke_t_healthy: int | None = Field(None, ge=1)
     env_python: str | None = None
@@ -427,7 +430,8 @@ def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
 
     summary = RunSummary()
     bar = _Progress(expected, progress)
-    ex = executor or make_executor(config.backend, config.workers, config.address, m)
+    ex = executor or make_executor(config.backend, config.workers, config.address, m,
+                                   config.gpu)
     in_flight = 0
     privileged: set[str] = set()
     try:

@@ -33,6 +33,14 @@ def add_parser(sub) -> None:
                    help="worker processes (default: number of cores; 0: run in this process)")
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument("--address", help="Ray cluster address (default: start a local cluster)")
+    p.add_argument("--policy-gpus", type=float, metavar="G",
+                   help="ray: run every arm's policy on GPU hosts of G GPUs each (one host per "
+                        "G GPUs of the cluster), rollout workers without a GPU")
+    p.add_argument("--gpu-hosts", type=int, metavar="N",
+                   help="ray: number of GPU hosts (default: the cluster's GPUs / G)")
+    p.add_argument("--gpu-predictors", metavar="NAMES",
+                   help="ray: predictor plugins hosted beside the policies, e.g. persistworld "
+                        "(world models: loaded once per GPU host)")
     p.add_argument("--store", help="results file (default: runs/<ARMS_FILE stem>-<suite>.sqlite)")
     p.add_argument("--smoke-t-healthy", type=int, metavar="N",
                    help="smoke test: scenes whose healthy rollout failed still get their fault "
@@ -47,6 +55,19 @@ def add_parser(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
+
+
+def _gpu(args):
+    from ..bench.execution import GpuPlacement
+
+    if args.policy_gpus is None:
+        if args.gpu_hosts is not None or args.gpu_predictors:
+            raise ValueError("--gpu-hosts and --gpu-predictors need --policy-gpus")
+        return None
+    if args.backend != "ray":
+        raise ValueError("--policy-gpus needs --backend ray")
+    names = tuple(n.strip() for n in (args.gpu_predictors or "").split(",") if n.strip())
+    return GpuPlacement(gpus=args.policy_gpus, hosts=args.gpu_hosts, predictors=names)
 
 
 def _cells(text: str):
@@ -114,7 +135,7 @@ def _run(args) -> int:
             suite=args.suite, scenes=args.scenes, cells=_cells(args.cells), faults=faults,
             tasks=tuple(t.strip() for t in args.tasks.split(",")) if args.tasks else None,
             seed=args.seed, backend=args.backend, workers=args.workers, address=args.address,
-            retry_errored=args.retry_errored, smoke_t_healthy=args.smoke_t_healthy,
+            gpu=_gpu(args), retry_errored=args.retry_errored, smoke_t_healthy=args.smoke_t_healthy,
             env_python=args.env_python)
         store_path = Path(args.store or f"runs/{Path(args.arms_file).stem}-{args.suite}.sqlite")
         from ..logs import route_library_logs  # simulator warnings: beside the store

@@ -43,6 +43,10 @@ def test_invalid_arms_file_is_one_error_naming_arm_and_field(toy, tmp_path, caps
     assert "fault operator 'smudge:wrist@0.3': unknown operator 'smudge'" in capsys.readouterr().err
     assert main(["run", str(p), "--suite", "toy", "--cells", "X30"]) == 1
     assert "unknown cell 'X30'" in capsys.readouterr().err
+    assert main(["run", str(p), "--suite", "toy", "--policy-gpus", "1"]) == 1
+    assert "error: --policy-gpus needs --backend ray" in capsys.readouterr().err
+    assert main(["run", str(p), "--suite", "toy", "--gpu-predictors", "flow"]) == 1
+    assert "--gpu-hosts and --gpu-predictors need --policy-gpus" in capsys.readouterr().err
 
 
 def test_cli_run_end_to_end_and_resume(toy, tmp_path, capsys):

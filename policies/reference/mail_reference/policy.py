@@ -8,6 +8,7 @@ import numpy as np
 import torch
 from pydantic import Field
 
+from mail_sdk.plugins import file_key, shared
 from mail_sdk.protocols import PolicySpec
 from mail_sdk.types import ActionChunk, CameraSpec, FrozenModel, Observation
 
@@ -103,7 +104,10 @@ class ReferencePolicy:
         if cfg.threads is not None:
             torch.set_num_threads(cfg.threads)
         if cfg.checkpoint is not None:
-            self.model, self.normalizer, self.meta = load_checkpoint(cfg.checkpoint, cfg.device)
+            path = resolve_checkpoint(cfg.checkpoint)  # weights shared in-process (eval only)
+            self.model, self.normalizer, self.meta = shared(
+                file_key(path, cfg.device, "reference"),
+                lambda: load_checkpoint(str(path), cfg.device))
         else:
             torch.manual_seed(cfg.seed)
             mc = ModelConfig.model_validate(cfg.model)

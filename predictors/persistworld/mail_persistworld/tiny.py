@@ -30,6 +30,7 @@ from typing import Any, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from mail_sdk.plugins import file_key, shared
 from mail_sdk.types import Role
 
 from .backend import BackendSpec, BackendUnavailable
@@ -507,7 +508,10 @@ class TinyWorldModelBackend:
         if c.threads is not None:
             torch.set_num_threads(c.threads)
         self._torch = torch
-        self.model, ckpt = load_checkpoint(path, c.device)
+        # one copy of the weights per process (eval only): a GPU host shares it between
+        # the instances it makes per rollout worker (mail_sdk.plugins.shared)
+        self.model, ckpt = shared(file_key(path, c.device, "tiny-world-model"),
+                                  lambda: load_checkpoint(path, c.device))
         self.views = tuple(ckpt["views"])
         wrist = set(ckpt.get("wrist_slots", []))
         roles = tuple(Role.WRIST if i in wrist else Role.THIRD_PERSON
