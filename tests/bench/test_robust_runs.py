@@ -81,6 +81,29 @@ def test_a_hanging_policy_errors_its_rollouts_and_the_other_arm_completes(toy, t
     assert "ERRORED: 2 rollout(s)" in out and "deadline of 1 s" in out
 
 
+@pytest.mark.slow
+def test_a_hanging_policy_on_a_ray_actor_is_interrupted_at_its_deadline(toy, tmp_path, capsys):
+    """On Ray the actor enforces the deadline itself (engine.Watch): the rollout errors with
+    the same message, the actor goes on, the other arm completes."""
+    pytest.importorskip("ray")
+    p = arms_file(tmp_path, STALL + SERVO)
+    store = tmp_path / "s.sqlite"
+    code = main(["run", str(p), "--suite", "toy", "--tasks", "reach", "--scenes", "2",
+                 "--cells", "W30", "--workers", "2", "--backend", "ray", "--store", str(store),
+                 "--no-progress"])
+    assert code == 4
+    with ResultsStore(store, readonly=True) as st:
+        recs = st.rollouts()
+    stall = [r for r in recs if r.arm == "stall"]
+    assert [r.status for r in stall] == ["errored", "errored"]
+    assert stall[0].error == (
+        "policy.act at query 2 (step 16): policy 'toy-stall': act() did not return within its "
+        "deadline of 1 s (deadlines.policy of arm 'stall')")
+    servo = [r for r in recs if r.arm == "servo"]
+    assert servo and all(r.status == "ok" for r in servo)
+    assert "deadline of 1 s" in capsys.readouterr().out
+
+
 def test_a_hanging_policy_in_this_process_is_interrupted_at_its_deadline(toy, kit):
     arm = kit.arm("stall", "toy-stall", {"stall_in": "reset"}, deadlines={"policy": 0.5})
     from mail_sdk.bench.engine import Worker
