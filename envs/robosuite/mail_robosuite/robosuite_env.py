@@ -47,6 +47,7 @@ from mail_sdk.types import CameraSpec, FrozenModel
 
 from . import snapshot as snap
 from .geometry import quat_xyzw, rot_z
+from .physics import lean_substeps
 from .rendering import OffscreenRenderer
 from .scenes import FrozenScene, SceneError, SceneStore
 from .suites import SuiteData, TaskData, UnknownNameError, load_suite_data, unknown_name
@@ -190,6 +191,9 @@ class RobosuiteEnv:
         self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
         self._state_size = mujoco.mj_stateSize(self.m, self._state_spec)
         self._n_substeps = int(round(rs.control_timestep / rs.model_timestep))
+        lean = lean_substeps(rs)
+        self._lean, self.physics = (None, f"stock ({lean})") if isinstance(lean, str) else \
+            (lean, "lean")
         robot = rs.robots[0]
         self.robot = robot
         self._eef_site = robot.eef_site_id["right"]
@@ -266,11 +270,21 @@ class RobosuiteEnv:
         # robosuite's MujocoEnv.step minus observables and viewer (lite physics). Its
         # _post_action stays: RoboCasa updates fixture states (stove on, ...) there, on the
         # same not-yet-forwarded data as in robosuite's own step.
-        rs, sim = self.rs, self.sim
+        # Lean substeps (physics.py): robosuite's own control at the policy step, then the
+        # same float operations without the work that cannot change within a control step.
+        rs, sim, lean = self.rs, self.sim, self._lean
         rs.timestep += 1
-        for i in range(self._n_substeps):
+        sim.step1()
+        rs._pre_action(a, policy_step=True)
+        sim.step2()
+        if lean is not None:
+            lean.begin()
+        for i in range(1, self._n_substeps):
             sim.step1()
-            rs._pre_action(a, policy_step=(i == 0))
+            if lean is None:
+                rs._pre_action(a, policy_step=False)
+            else:
+                lean.control(last=i == self._n_substeps - 1)
             sim.step2()
         rs.cur_time += rs.control_timestep
         rs._post_action(a)
