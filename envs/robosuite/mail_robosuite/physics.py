@@ -36,13 +36,14 @@ ROBOSUITE_VERSION = "1.5.2"  # the version whose OSC update and control law this
 def lean_substeps(rs: Any) -> "LeanSubsteps | str":
     """A :class:`LeanSubsteps` for robosuite env ``rs``, or why its substeps cannot be lean."""
     import robosuite
+
+    if robosuite.__version__ != ROBOSUITE_VERSION:  # before importing 1.5.2's module layout
+        return f"robosuite {robosuite.__version__} (the lean substeps reproduce {ROBOSUITE_VERSION})"
     from robosuite.controllers.composite.composite_controller import CompositeController
     from robosuite.controllers.parts.arm.osc import OperationalSpaceController
     from robosuite.environments.robot_env import RobotEnv
     from robosuite.robots.fixed_base_robot import FixedBaseRobot
 
-    if robosuite.__version__ != ROBOSUITE_VERSION:
-        return f"robosuite {robosuite.__version__} (the lean substeps reproduce {ROBOSUITE_VERSION})"
     if not rs.lite_physics:
         return "lite_physics is off"
     if type(rs)._pre_action is not RobotEnv._pre_action:
