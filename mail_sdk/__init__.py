@@ -14,6 +14,7 @@ from .plugins import (
     make_suite,
 )
 from .protocols import (
+    Batched,
     Closeable,
     Env,
     EnvSpec,
@@ -52,7 +53,7 @@ _install_logs()  # a worker of a `mail run` keeps library chatter in the run's l
 __version__ = "0.1.0"
 
 __all__ = [
-    "CELLS", "ONSETS", "ActionChunk", "CameraSpec", "Cell", "Closeable", "Condition", "Env",
+    "CELLS", "ONSETS", "ActionChunk", "Batched", "CameraSpec", "Cell", "Closeable", "Condition", "Env",
     "EnvSpec", "Forkable", "Frame", "FrozenModel", "Gate", "Instructed", "MailError",
     "Observation", "Policy", "PolicySpec", "Prediction", "Predictor", "PluginError",
     "Privileged", "Provenance", "Role", "Scene", "Suite", "TaskSpec", "Verdict",

@@ -16,7 +16,7 @@ from .types import ActionChunk, CameraSpec, FrozenModel, Observation, Role
 __all__ = [
     "PolicySpec", "EnvSpec", "TaskSpec", "Scene", "Prediction", "Verdict",
     "Policy", "Predictor", "Gate", "Env", "Suite",
-    "Forkable", "Instructed", "Privileged", "Closeable", "SceneStored", "members",
+    "Forkable", "Instructed", "Privileged", "Batched", "Closeable", "SceneStored", "members",
 ]
 
 
@@ -187,6 +187,22 @@ class Privileged(Protocol):
     reset; its rollouts are flagged and it is never a benchmark arm."""
 
     def bind(self, env: Env) -> None: ...
+
+
+@runtime_checkable
+class Batched(Protocol):
+    """A policy that answers the queries of several rollouts in one call (one forward pass of
+    a batch: what fills a GPU), e.g. for a server with many clients.
+
+    Called on any one instance with ``(instance, observation)`` pairs: each ``instance`` is
+    the policy object of one rollout (same class and ``PolicySpec``, hence the same weights,
+    as the one called), reset for that rollout and carrying its own episode state (seed,
+    RNG, history, instruction). Result ``i`` must equal ``instance_i.act(observation_i)`` bit
+    for bit and leave ``instance_i`` in the state that call would, whatever else is in the
+    batch: batching never changes a paired rollout.
+    """
+
+    def act_batch(self, queries: Sequence[tuple[Policy, Observation]]) -> list[ActionChunk]: ...
 
 
 @runtime_checkable

@@ -23,7 +23,7 @@ import numpy as np
 from pydantic import Field, ValidationError
 
 from .errors import MailError
-from .protocols import Policy, PolicySpec
+from .protocols import Batched, Policy, PolicySpec
 from .types import ActionChunk, Frame, FrozenModel, Observation, Provenance
 
 __all__ = [
@@ -91,6 +91,78 @@ def message_limit(spec: PolicySpec, *, pixel_bytes: int = 1, min_side: int = 0) 
 
 
 @dataclass
+class _Query:
+    """One client's query waiting for (or answered by) a batch."""
+
+    policy: Policy
+    observation: Observation
+    arrived: float
+    chunk: ActionChunk | None = None
+    infer_ms: float = 0.0
+    error: BaseException | None = None
+
+
+class _Batcher:
+    """Gathers concurrent clients' queries into one ``act_batch`` call (mail_sdk.Batched).
+
+    No thread of its own: a waiting client's thread runs the batch once it is full — as many
+    queries as ``max_batch``, or as there are client sessions (so lockstep clients never
+    wait for a client that does not exist) — or once its oldest query has waited
+    ``max_wait_s``. One batch runs at a time (one model); the others queue behind it.
+    """
+
+    def __init__(self, max_batch: int, max_wait_s: float, clients: Callable[[], int]):
+        self.max_batch, self.max_wait_s, self._clients = max_batch, max_wait_s, clients
+        self._cv = threading.Condition()
+        self._queue: list[_Query] = []
+        self._busy = False
+        self.batches: list[int] = []  # sizes of the batches run, for tests and benchmarks
+
+    def act(self, policy: Policy, observation: Observation) -> tuple[ActionChunk, float]:
+        q = _Query(policy, observation, time.monotonic())
+        with self._cv:
+            self._queue.append(q)
+            self._cv.notify_all()
+            while q.chunk is None and q.error is None:
+                wait = None
+                if not self._busy and q in self._queue:
+                    full = min(self.max_batch, max(self._clients(), 1))
+                    wait = self._queue[0].arrived + self.max_wait_s - time.monotonic()
+                    if len(self._queue) >= full or wait <= 0:
+                        batch = self._queue[:self.max_batch]
+                        del self._queue[:self.max_batch]
+                        self._busy = True
+                        self._cv.release()
+                        try:
+                            self._run(batch)
+                        finally:
+                            self._cv.acquire()
+                            self._busy = False
+                            self._cv.notify_all()
+                        continue
+                self._cv.wait(wait)
+        if q.error is not None:
+            raise q.error
+        return q.chunk, q.infer_ms
+
+    def _run(self, batch: list[_Query]) -> None:
+        t0 = time.perf_counter()
+        try:
+            chunks = batch[0].policy.act_batch([(q.policy, q.observation) for q in batch])
+            if not isinstance(chunks, (list, tuple)) or len(chunks) != len(batch):
+                raise TypeError(f"act_batch returned {type(chunks).__name__} for a batch of "
+                                f"{len(batch)} queries, not a list of as many ActionChunks")
+        except BaseException as e:  # noqa: BLE001 — every client of the batch gets it
+            for q in batch:
+                q.error = e
+            return
+        ms = (time.perf_counter() - t0) * 1e3
+        self.batches.append(len(batch))
+        for q, chunk in zip(batch, chunks):
+            q.chunk, q.infer_ms = chunk, ms
+
+
+@dataclass
 class _Slot:
     """One policy instance and the episode it is in."""
 
@@ -110,22 +182,36 @@ class ServedPolicy:
     over mid-episode gets a clear error at its next query, never silently different
     actions.
 
+    With ``max_batch`` > 1 the queries of concurrent clients are answered together, by the
+    policy's ``act_batch`` (it must be :class:`mail_sdk.Batched`): each query still goes to
+    its client's own instance, so every client gets exactly the chunks it would get alone.
+
     Args:
         policy: any object satisfying :class:`mail_sdk.Policy`.
         name: the registered name, reported in server metadata.
         factory: makes another instance of the same policy (same config) when a new client
             session arrives and every instance is in use; ``None``: only ``policy``.
         sessions: the most instances to hold (1 with no factory).
+        max_batch: the most queries answered in one ``act_batch`` call (1: no batching).
+        max_wait_ms: how long a query waits for others before its batch runs anyway.
     """
 
     def __init__(self, policy: Policy, name: str = "", *,
-                 factory: Callable[[], Policy] | None = None, sessions: int = 1) -> None:
+                 factory: Callable[[], Policy] | None = None, sessions: int = 1,
+                 max_batch: int = 1, max_wait_ms: float = 5.0) -> None:
         if not isinstance(policy, Policy) or not isinstance(getattr(policy, "spec", None),
                                                             PolicySpec):
             raise TypeError(f"{type(policy).__name__} is not a Policy with a PolicySpec; "
                             "run `mail check policy NAME` to see what is missing")
         if sessions < 1:
             raise ValueError(f"sessions must be at least 1, got {sessions}")
+        if max_batch < 1 or max_wait_ms < 0:
+            raise ValueError(f"max_batch must be at least 1 and max_wait_ms at least 0, got "
+                             f"{max_batch} and {max_wait_ms}")
+        if max_batch > 1 and not isinstance(policy, Batched):
+            raise ValueError(f"policy {name or type(policy).__name__!r} cannot batch queries "
+                             "(it does not implement mail_sdk.Batched's act_batch); serve it "
+                             "with max_batch 1")
         self.policy = policy
         self.name = name or type(policy).__name__
         self.spec: PolicySpec = policy.spec
@@ -135,6 +221,8 @@ class ServedPolicy:
         self._owner: OrderedDict[str, int] = OrderedDict()  # session → slot, LRU first
         self._lock = threading.Lock()
         self.queries = 0  # policy.act calls (replays excluded), for tests and logs
+        self.batcher = _Batcher(max_batch, max_wait_ms / 1e3, lambda: len(self._owner)) \
+            if max_batch > 1 else None
 
     @property
     def instances(self) -> int:
@@ -146,7 +234,8 @@ class ServedPolicy:
         """What a client needs to configure itself: the policy's name and PolicySpec."""
         from . import __version__
         return {"policy": self.name, "sdk_version": __version__,
-                "spec": self.spec.model_dump(mode="json"), "sessions": self.sessions}
+                "spec": self.spec.model_dump(mode="json"), "sessions": self.sessions,
+                "max_batch": 1 if self.batcher is None else self.batcher.max_batch}
 
     def _slot(self, session: str) -> _Slot:
         with self._lock:
@@ -245,9 +334,12 @@ class ServedPolicy:
                         "this one's policy instance; re-run the rollout (`mail run "
                         "--retry-errored`), and start `mail serve` with --sessions ≥ workers")
                 self._reset(slot, episode, instruction)
-            t0 = time.perf_counter()
-            chunk = slot.policy.act(obs)
-            infer_ms = (time.perf_counter() - t0) * 1e3
+            if self.batcher is not None:
+                chunk, infer_ms = self.batcher.act(slot.policy, obs)
+            else:
+                t0 = time.perf_counter()
+                chunk = slot.policy.act(obs)
+                infer_ms = (time.perf_counter() - t0) * 1e3
             with self._lock:
                 self.queries += 1
             if not isinstance(chunk, ActionChunk):
@@ -280,7 +372,7 @@ class ProtocolServer(Protocol):
 
 def serve(policy: Policy, protocol: str, *, host: str = "127.0.0.1", port: int = 0,
           name: str = "", factory: Callable[[], Policy] | None = None, sessions: int = 1,
-          **options: Any) -> ProtocolServer:
+          max_batch: int = 1, max_wait_ms: float = 5.0, **options: Any) -> ProtocolServer:
     """Expose ``policy`` over a registered ``protocol`` (not yet started).
 
     Args:
@@ -294,6 +386,9 @@ def serve(policy: Policy, protocol: str, *, host: str = "127.0.0.1", port: int =
         factory: makes further instances of the policy, one per concurrent client session
             (rollout worker), up to ``sessions``; see :class:`ServedPolicy`.
         sessions: the most policy instances to hold.
+        max_batch: the most concurrent clients' queries answered in one batch (the policy
+            must be :class:`mail_sdk.Batched`); 1: one query at a time.
+        max_wait_ms: how long a query waits for other clients' before its batch runs.
         **options: the protocol's own config fields.
 
     Returns:
@@ -316,4 +411,5 @@ def serve(policy: Policy, protocol: str, *, host: str = "127.0.0.1", port: int =
     if not is_loopback(host):
         warnings.warn(f"mail serve: binding {host!r} exposes the policy beyond this machine",
                       stacklevel=2)
-    return server(ServedPolicy(policy, name=name, factory=factory, sessions=sessions), cfg)
+    return server(ServedPolicy(policy, name=name, factory=factory, sessions=sessions,
+                               max_batch=max_batch, max_wait_ms=max_wait_ms), cfg)

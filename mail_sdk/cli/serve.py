@@ -1,9 +1,10 @@
-"""``mail serve POLICY --protocol openpi|groot [--host 127.0.0.1] [--port N]``.
+"""``mail serve POLICY --protocol openpi|groot [--host 127.0.0.1] [--port N] [--max-batch N]``.
 
 Exposes any registered policy over a registered wire protocol, bound to loopback unless
 ``--host`` says otherwise, so the benchmark can run through the remote path. Each
 concurrent client (rollout worker) gets its own policy instance (``--sessions``), so a
-stateful policy gives the same chunks as in-process. Prints one line
+stateful policy gives the same chunks as in-process; with ``--max-batch`` their concurrent
+queries run as one batch (``act_batch``), still each on its own instance. Prints one line
 ``serving POLICY over PROTOCOL on HOST:PORT`` (flushed) once the port is bound.
 """
 
@@ -32,6 +33,13 @@ def add_parser(sub) -> None:
                    help="policy instances, one per concurrent client (rollout worker), made "
                         "on demand (default: number of cores, like `mail run --workers`); "
                         "use 1 for a policy too big to hold twice")
+    p.add_argument("--max-batch", type=int, default=1,
+                   help="answer up to N concurrent clients' queries in one batch (the policy "
+                        "must implement mail_sdk.Batched; each client still gets its own "
+                        "instance's exact chunks); default 1: one query at a time")
+    p.add_argument("--max-wait-ms", type=float, default=5.0,
+                   help="how long a query waits for other clients' before its batch runs "
+                        "(default 5)")
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                    help="protocol option (YAML value), e.g. api_key=secret; repeatable")
     p.set_defaults(func=run)
@@ -64,7 +72,8 @@ def run(args) -> int:
         policy = manager.make("policies", args.policy, **config)
         server = serve(policy, args.protocol, host=args.host, name=args.policy,
                        factory=lambda: manager.make("policies", args.policy, **config),
-                       sessions=max(args.sessions, 1),
+                       sessions=max(args.sessions, 1), max_batch=args.max_batch,
+                       max_wait_ms=args.max_wait_ms,
                        **{k: v for k, v in options.items() if k != "host"})
     except (PluginError, OSError, ValueError) as e:
         print(f"mail serve: {e}", file=sys.stderr)

@@ -143,7 +143,8 @@ def test_a_dead_serving_loop_ends_mail_serve_with_status_1(monkeypatch, capsys):
 
     monkeypatch.setattr(GrootServer, "_loop", dies)
     args = argparse.Namespace(policy="toy-servo", protocol="groot", host="127.0.0.1", port=0,
-                              config=None, sessions=1, option=[])
+                              config=None, sessions=1, max_batch=1, max_wait_ms=5.0,
+                              option=[])
     assert cli_serve.run(args) == 1
     assert "the serving loop died: RuntimeError: the loop broke" in capsys.readouterr().err
 

@@ -14,11 +14,55 @@ from __future__ import annotations
 import hashlib
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from .config import ModelConfig
 
 N_FIXED = 4  # readout, proprio, instruction, availability: never masked, so no row is all −∞
+
+
+def apply(layer: nn.Module, x: torch.Tensor, per_sample: bool) -> torch.Tensor:
+    """``layer(x)``; with ``per_sample`` every sample's result is independent of the batch.
+
+    CPU GEMM and convolution kernels pick their blocking from the whole problem, so one
+    sample's outputs change in the last bits with the batch size (measured: the chunk head
+    and 8×8 convolutions). Per sample, a Linear or Conv2d becomes one GEMM per sample
+    (``bmm`` over the batch with the weight broadcast, convolutions as im2col + ``bmm``), whose
+    shape — hence its arithmetic — does not depend on how many samples share the call; every
+    other layer here is elementwise or reduces within one sample (norms, softmax, pooling).
+    """
+    if isinstance(layer, nn.Sequential):
+        for sub in layer:
+            x = apply(sub, x, per_sample)
+        return x
+    if not per_sample:
+        return layer(x)
+    if isinstance(layer, nn.Linear):
+        b = x.reshape(-1, x.shape[-2] if x.dim() > 2 else 1, x.shape[-1])
+        w = layer.weight.t().expand(b.shape[0], *layer.weight.t().shape)
+        return (torch.bmm(b, w) + layer.bias).reshape(*x.shape[:-1], -1)
+    if isinstance(layer, nn.Conv2d):
+        n = x.shape[0]
+        cols, ho, wo = _patches(x, layer)
+        wt = layer.weight.reshape(layer.out_channels, -1)
+        out = torch.bmm(wt.expand(n, *wt.shape), cols) + layer.bias[:, None]
+        return out.reshape(n, layer.out_channels, ho, wo)
+    return layer(x)
+
+
+def _patches(x: torch.Tensor, conv: nn.Conv2d) -> tuple[torch.Tensor, int, int]:
+    """im2col of ``x`` for ``conv`` as (N, Cin·kh·kw, Ho·Wo), Ho, Wo: a strided view of the
+    padded input copied once (F.unfold's values, several times faster on CPU)."""
+    if conv.groups != 1 or conv.dilation != (1, 1):
+        raise ValueError("per-sample convolution supports groups=1, dilation=1 only")
+    (kh, kw), (sh, sw), (ph, pw) = conv.kernel_size, conv.stride, conv.padding
+    x = F.pad(x, (pw, pw, ph, ph))
+    n, c, h, w = x.shape
+    ho, wo = (h - kh) // sh + 1, (w - kw) // sw + 1
+    s_n, s_c, s_h, s_w = x.stride()
+    view = x.as_strided((n, c, kh, kw, ho, wo), (s_n, s_c, s_h, s_w, s_h * sh, s_w * sw))
+    return view.reshape(n, c * kh * kw, ho * wo), ho, wo
 
 
 class ImageEncoder(nn.Module):
@@ -35,8 +79,8 @@ class ImageEncoder(nn.Module):
                                  *block(64, d, 3, 1))
         self.pool = nn.AdaptiveAvgPool2d(cfg.grid)  # within one image: spatial, not across tokens
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (N, 3, H, W) float in [0, 1]
-        f = self.pool(self.net(x))  # (N, d, g, g)
+    def forward(self, x: torch.Tensor, per_sample: bool = False) -> torch.Tensor:
+        f = self.pool(apply(self.net, x, per_sample))  # (N, 3, H, W) in [0, 1] → (N, d, g, g)
         return f.flatten(2).transpose(1, 2)  # (N, g², d)
 
 
@@ -49,13 +93,14 @@ class MaskedSelfAttention(nn.Module):
         self.qkv = nn.Linear(d, 3 * d)
         self.out = nn.Linear(d, d)
 
-    def forward(self, x: torch.Tensor, log_m: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, log_m: torch.Tensor,
+                per_sample: bool = False) -> torch.Tensor:
         b, s, d = x.shape
-        q, k, v = self.qkv(x).view(b, s, 3, self.h, d // self.h).permute(2, 0, 3, 1, 4)
+        q, k, v = apply(self.qkv, x, per_sample).view(b, s, 3, self.h, d // self.h).permute(2, 0, 3, 1, 4)
         scores = q @ k.transpose(-1, -2) * (d // self.h) ** -0.5
         # eq. 11: softmax(QKᵀ/√d + log M) V — masked keys get exactly zero weight.
         attn = torch.softmax(scores + log_m[:, None, None, :], dim=-1)
-        return self.out((attn @ v).transpose(1, 2).reshape(b, s, d))
+        return apply(self.out, (attn @ v).transpose(1, 2).reshape(b, s, d), per_sample)
 
 
 class Block(nn.Module):
@@ -66,9 +111,9 @@ class Block(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(cfg.d_model, cfg.ffn), nn.GELU(),
                                  nn.Linear(cfg.ffn, cfg.d_model))
 
-    def forward(self, x, log_m):
-        x = x + self.attn(self.ln1(x), log_m)
-        return x + self.mlp(self.ln2(x))
+    def forward(self, x, log_m, per_sample: bool = False):
+        x = x + self.attn(self.ln1(x), log_m, per_sample)
+        return x + apply(self.mlp, self.ln2(x), per_sample)
 
 
 class ReferenceVLA(nn.Module):
@@ -98,7 +143,7 @@ class ReferenceVLA(nn.Module):
             nn.init.normal_(p, std=0.02)
 
     def forward(self, images: torch.Tensor, avail: torch.Tensor, proprio: torch.Tensor,
-                words: torch.Tensor) -> torch.Tensor:
+                words: torch.Tensor, per_sample: bool = False) -> torch.Tensor:
         """Predict normalised action chunks.
 
         Args:
@@ -106,6 +151,8 @@ class ReferenceVLA(nn.Module):
             avail: (B, C) float 0/1 availability flags m^r per camera.
             proprio: (B, proprio_dim) normalised proprioception.
             words: (B, W) int64 hashed instruction words, −1 = padding.
+            per_sample: make each sample's output independent of the batch it is in (see
+                :func:`apply`), as the policy's batched queries need.
 
         Returns:
             (B, horizon, action_dim).
@@ -113,21 +160,22 @@ class ReferenceVLA(nn.Module):
         cfg = self.cfg
         b, c = avail.shape
         g2 = cfg.grid ** 2
-        vis = self.encoder(images.flatten(0, 1)).view(b, c, g2, -1)
+        vis = self.encoder(images.flatten(0, 1), per_sample).view(b, c, g2, -1)
         vis = (vis + self.pos_embed[None] + self.camera_embed[None]).flatten(1, 2)
         # Mean over real words only (padding −1 weighs 0); an empty instruction gives zeros.
         w = (words >= 0).to(self.words.weight.dtype)
         inst = (self.words(words.clamp(min=0)) * w[..., None]).sum(1) / w.sum(1, keepdim=True).clamp(min=1.0)
-        fixed = torch.stack([self.readout.expand(b, 1, -1)[:, 0], self.proprio(proprio), inst,
-                             self.avail(avail)], dim=1) + self.type_embed[None]
+        fixed = torch.stack([self.readout.expand(b, 1, -1)[:, 0],
+                             apply(self.proprio, proprio, per_sample), inst,
+                             apply(self.avail, avail, per_sample)], dim=1) + self.type_embed[None]
         x = torch.cat([fixed, vis], dim=1)
         keep = torch.cat([torch.ones(b, N_FIXED, dtype=avail.dtype, device=avail.device),
                           avail.repeat_interleave(g2, dim=1)], dim=1)
         log_m = torch.log(keep)  # eq. 11: log 1 = 0, log 0 = −∞
         for blk in self.blocks:
-            x = blk(x, log_m)
+            x = blk(x, log_m, per_sample)
         x = self.ln(x)
-        out = self.head(torch.cat([x[:, 0], x[:, 1]], dim=-1))  # readout + proprio tokens
+        out = apply(self.head, torch.cat([x[:, 0], x[:, 1]], dim=-1), per_sample)  # readout + proprio
         return out.view(b, cfg.horizon, cfg.action_dim)
 
 

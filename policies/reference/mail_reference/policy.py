@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -127,26 +127,46 @@ class ReferencePolicy:
         self._words = instruction_tokens(instruction, self.model.cfg.vocab, MAX_WORDS)
 
     def act(self, observation: Observation) -> ActionChunk:
+        return self.act_batch([(self, observation)])[0]
+
+    def act_batch(self, queries: Sequence[tuple["ReferencePolicy", Observation]]
+                  ) -> list[ActionChunk]:
+        """``mail_sdk.Batched``: one forward pass for the queries of several rollouts, each
+        ``(its policy instance, its observation)``; the model runs per sample (``per_sample``
+        of :meth:`ReferenceVLA.forward`), so each chunk equals the instance's own ``act``
+        bit for bit, whatever else is in the batch."""
         mc = self.model.cfg
         s = mc.image_size
-        images = np.zeros((1, len(mc.cameras), s, s, 3), np.uint8)
-        avail = np.zeros((1, len(mc.cameras)), bool)
-        for i, cam in enumerate(self.spec.cameras):
-            frame = observation.frames.get(cam.name)
-            if frame is None:
-                raise ValueError(f"reference policy: observation at query {observation.query} has "
-                                 f"no frame for declared camera {cam.name!r} (got "
-                                 f"{sorted(observation.frames)}); pass Frame.missing for a lost one")
-            if frame.pixels is not None:
-                cam.check_pixels(frame.pixels, f"query {observation.query}")
-                images[0, i] = downsample(frame.pixels, s)
-                avail[0, i] = True
-        if observation.proprio.shape != (mc.proprio_dim,):
-            raise ValueError(f"reference policy: proprio has shape {observation.proprio.shape}, "
-                             f"the checkpoint expects ({mc.proprio_dim},)")
-        proprio = self.normalizer.apply(observation.proprio)[None]
+        n = len(queries)
+        images = np.zeros((n, len(mc.cameras), s, s, 3), np.uint8)
+        avail = np.zeros((n, len(mc.cameras)), bool)
+        proprio = np.zeros((n, mc.proprio_dim), np.float32)
+        words = np.zeros((n, MAX_WORDS), np.int64)
+        for j, (policy, observation) in enumerate(queries):
+            if policy.spec != self.spec:
+                raise ValueError(f"reference policy: batch item {j} is a policy with other "
+                                 f"weights or cameras ({policy.spec.weights} vs "
+                                 f"{self.spec.weights}); batch only instances of one checkpoint")
+            for i, cam in enumerate(self.spec.cameras):
+                frame = observation.frames.get(cam.name)
+                if frame is None:
+                    raise ValueError(f"reference policy: observation at query "
+                                     f"{observation.query} has no frame for declared camera "
+                                     f"{cam.name!r} (got {sorted(observation.frames)}); pass "
+                                     "Frame.missing for a lost one")
+                if frame.pixels is not None:
+                    cam.check_pixels(frame.pixels, f"query {observation.query}")
+                    images[j, i] = downsample(frame.pixels, s)
+                    avail[j, i] = True
+            if observation.proprio.shape != (mc.proprio_dim,):
+                raise ValueError(f"reference policy: proprio has shape "
+                                 f"{observation.proprio.shape}, the checkpoint expects "
+                                 f"({mc.proprio_dim},)")
+            proprio[j] = policy.normalizer.apply(observation.proprio)
+            words[j] = policy._words
         with torch.inference_mode():
-            out = self.model(*batch_inputs(images, avail, proprio, self._words[None],
-                                           self.config.device))
-        actions = np.clip(self.normalizer.actions(out[0].double().cpu().numpy()), -1.0, 1.0)
-        return ActionChunk(actions=actions, metadata={"available": avail[0].tolist()})
+            out = self.model(*batch_inputs(images, avail, proprio, words, self.config.device),
+                             per_sample=True)
+        actions = np.clip(self.normalizer.actions(out.double().cpu().numpy()), -1.0, 1.0)
+        return [ActionChunk(actions=actions[j], metadata={"available": avail[j].tolist()})
+                for j in range(n)]

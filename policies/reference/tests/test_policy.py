@@ -129,3 +129,33 @@ def test_downsample_is_block_mean_and_tokens_are_stable():
         downsample(np.zeros((100, 100, 3), np.uint8), 64)
     t = instruction_tokens("Lift the cube", 512)
     assert np.array_equal(t, instruction_tokens("lift THE cube!", 512)) and (t[3:] == -1).all()
+
+
+def test_act_batch_equals_each_rollouts_own_act_bit_for_bit(manager):
+    """mail_sdk.Batched: queries of several rollouts (own instance: seed, instruction; own
+    cameras lost) in batches of any size and order give each rollout's unbatched chunks."""
+    from mail_sdk import Batched
+
+    policies = [make_policy("reference", checkpoint="mvft") for _ in range(4)]
+    assert isinstance(policies[0], Batched)
+    for i, (p, words) in enumerate(zip(policies, ["lift the red cube", "open the door", "",
+                                                  "stack the red cube on the green cube"])):
+        p.reset(i, words)
+    rng = np.random.default_rng(5)
+    lost = [(), ("robot0_eye_in_hand",), ("agentview", "sideview"),
+            tuple(c.name for c in policies[0].spec.cameras)]
+    queries = [(policies[j % 4], _obs(policies[0], rng, missing=lost[(j // 4) % 4]))
+               for j in range(16)]
+    alone = [p.act(o).actions for p, o in queries]
+    assert len({a.tobytes() for a in alone}) == 16  # every input reaches the chunk
+    for idx in (range(16), range(15, -1, -1), range(3, 8), [9]):
+        got = policies[2].act_batch([queries[j] for j in idx])
+        assert all(np.array_equal(g.actions, alone[j]) for g, j in zip(got, idx))
+
+
+def test_act_batch_refuses_an_instance_of_other_weights(manager):
+    a = make_policy("reference", checkpoint="mvft")
+    b = make_policy("reference", checkpoint="base")
+    obs = _obs(a, np.random.default_rng(0))
+    with pytest.raises(ValueError, match=r"batch item 1 is a policy with other weights"):
+        a.act_batch([(a, obs), (b, obs)])
