@@ -14,7 +14,6 @@ from __future__ import annotations
 import hashlib
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from .config import ModelConfig
@@ -25,12 +24,12 @@ N_FIXED = 4  # readout, proprio, instruction, availability: never masked, so no 
 def apply(layer: nn.Module, x: torch.Tensor, per_sample: bool) -> torch.Tensor:
     """``layer(x)``; with ``per_sample`` every sample's result is independent of the batch.
 
-    CPU GEMM and convolution kernels pick their blocking from the whole problem, so one
-    sample's outputs change in the last bits with the batch size (measured: the chunk head
-    and 8×8 convolutions). Per sample, a Linear or Conv2d becomes one GEMM per sample
-    (``bmm`` over the batch with the weight broadcast, convolutions as im2col + ``bmm``), whose
-    shape — hence its arithmetic — does not depend on how many samples share the call; every
-    other layer here is elementwise or reduces within one sample (norms, softmax, pooling).
+    CPU GEMM kernels pick their blocking from the whole problem, so one sample's outputs
+    change in the last bits with the batch size (measured: the chunk head). Per sample, a
+    Linear becomes one GEMM per sample (``bmm`` over the batch with the weight broadcast),
+    whose shape — hence its arithmetic — does not depend on how many samples share the call;
+    the other layers of the token stage are elementwise or reduce within one sample (norms,
+    softmax). (The image encoder runs per sample instead: :meth:`ReferenceVLA.forward`.)
     """
     if isinstance(layer, nn.Sequential):
         for sub in layer:
@@ -42,27 +41,7 @@ def apply(layer: nn.Module, x: torch.Tensor, per_sample: bool) -> torch.Tensor:
         b = x.reshape(-1, x.shape[-2] if x.dim() > 2 else 1, x.shape[-1])
         w = layer.weight.t().expand(b.shape[0], *layer.weight.t().shape)
         return (torch.bmm(b, w) + layer.bias).reshape(*x.shape[:-1], -1)
-    if isinstance(layer, nn.Conv2d):
-        n = x.shape[0]
-        cols, ho, wo = _patches(x, layer)
-        wt = layer.weight.reshape(layer.out_channels, -1)
-        out = torch.bmm(wt.expand(n, *wt.shape), cols) + layer.bias[:, None]
-        return out.reshape(n, layer.out_channels, ho, wo)
     return layer(x)
-
-
-def _patches(x: torch.Tensor, conv: nn.Conv2d) -> tuple[torch.Tensor, int, int]:
-    """im2col of ``x`` for ``conv`` as (N, Cin·kh·kw, Ho·Wo), Ho, Wo: a strided view of the
-    padded input copied once (F.unfold's values, several times faster on CPU)."""
-    if conv.groups != 1 or conv.dilation != (1, 1):
-        raise ValueError("per-sample convolution supports groups=1, dilation=1 only")
-    (kh, kw), (sh, sw), (ph, pw) = conv.kernel_size, conv.stride, conv.padding
-    x = F.pad(x, (pw, pw, ph, ph))
-    n, c, h, w = x.shape
-    ho, wo = (h - kh) // sh + 1, (w - kw) // sw + 1
-    s_n, s_c, s_h, s_w = x.stride()
-    view = x.as_strided((n, c, kh, kw, ho, wo), (s_n, s_c, s_h, s_w, s_h * sh, s_w * sw))
-    return view.reshape(n, c * kh * kw, ho * wo), ho, wo
 
 
 class ImageEncoder(nn.Module):
@@ -79,8 +58,8 @@ class ImageEncoder(nn.Module):
                                  *block(64, d, 3, 1))
         self.pool = nn.AdaptiveAvgPool2d(cfg.grid)  # within one image: spatial, not across tokens
 
-    def forward(self, x: torch.Tensor, per_sample: bool = False) -> torch.Tensor:
-        f = self.pool(apply(self.net, x, per_sample))  # (N, 3, H, W) in [0, 1] → (N, d, g, g)
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (N, 3, H, W) float in [0, 1]
+        f = self.pool(self.net(x))  # (N, d, g, g)
         return f.flatten(2).transpose(1, 2)  # (N, g², d)
 
 
@@ -160,7 +139,10 @@ class ReferenceVLA(nn.Module):
         cfg = self.cfg
         b, c = avail.shape
         g2 = cfg.grid ** 2
-        vis = self.encoder(images.flatten(0, 1), per_sample).view(b, c, g2, -1)
+        if per_sample:  # each sample's cameras in one call, the very call a lone query makes
+            vis = torch.cat([self.encoder(images[i]) for i in range(b)]).view(b, c, g2, -1)
+        else:
+            vis = self.encoder(images.flatten(0, 1)).view(b, c, g2, -1)
         vis = (vis + self.pos_embed[None] + self.camera_embed[None]).flatten(1, 2)
         # Mean over real words only (padding −1 weighs 0); an empty instruction gives zeros.
         w = (words >= 0).to(self.words.weight.dtype)

@@ -29,7 +29,9 @@ def downsample(image: np.ndarray, size: int) -> np.ndarray:
     if h % size or w % size:
         raise ValueError(f"downsample: image {h}x{w} is not an integer multiple of {size}x{size}")
     fh, fw = h // size, w // size
-    s = a.reshape(size, fh, size, fw, 3).astype(np.uint32).sum(axis=(1, 3))
+    # One axis at a time (a two-axis reduction is ~2× slower); integer sums: exact in any order.
+    s = a.reshape(size, fh, size, fw * 3).astype(np.uint32).sum(axis=1)
+    s = s.reshape(size, size, fw, 3).sum(axis=2)
     n = fh * fw
     return ((s + n // 2) // n).astype(np.uint8)
 
