@@ -414,7 +414,7 @@ class GrootPolicy:
             if not np.all(np.isfinite(a)):
                 rows = sorted(set(np.argwhere(~np.isfinite(a))[:, 0].tolist()))
                 raise RemotePolicyError(f"{where}: NaN/inf in {key!r}, rows {rows}")
-            parts.append(a)
+            parts.append(np.where(a >= 0.5, 1.0, -1.0) if part.binary else a)
         if h_seen != lay.horizon:
             raise RemotePolicyError(f"{where}: chunk of {h_seen} actions, expected "
                                     f"{lay.horizon}")

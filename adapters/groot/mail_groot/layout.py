@@ -46,6 +46,8 @@ class ActionPart(FrozenModel):
 
     key: str
     dim: int = Field(gt=0)
+    binary: bool = Field(False, description="+1 where >= 0.5, else -1: a binary-normalised "
+                         "command (RoboCasa's gripper and control mode)")
 
 
 class GrootLayout(FrozenModel):
@@ -62,29 +64,43 @@ class GrootLayout(FrozenModel):
         return sum(p.dim for p in self.action)
 
 
-ROBOCASA365_CAMERAS = (
-    CameraSpec(name="robot0_agentview_left", role=Role.THIRD_PERSON),
-    CameraSpec(name="robot0_agentview_right", role=Role.THIRD_PERSON),
-    CameraSpec(name="robot0_eye_in_hand", role=Role.WRIST),
-)
+ROBOCASA365_CAMERAS = tuple(  # 256²: robocasa's gym wrapper's renders
+    CameraSpec(name=n, role=r, height=256, width=256)
+    for n, r in (("robot0_agentview_left", Role.THIRD_PERSON),
+                 ("robot0_agentview_right", Role.THIRD_PERSON),
+                 ("robot0_eye_in_hand", Role.WRIST)))
 
 ROBOCASA365 = GrootLayout(
     video={c.name: c.name for c in ROBOCASA365_CAMERAS},
-    # 16-D proprio in RoboCasa365 dataset order.
+    # 16-D proprio in RoboCasa365 dataset order (PandaOmron_modality.json "state").
     state=(StateSlice(key="base_position", start=0, stop=3),
            StateSlice(key="base_rotation", start=3, stop=7),
            StateSlice(key="end_effector_position_relative", start=7, stop=10),
            StateSlice(key="end_effector_rotation_relative", start=10, stop=14),
            StateSlice(key="gripper_qpos", start=14, stop=16)),
-    # The env (PandaOmron) steps [eef_pos(3), eef_rot(3), gripper(1), base_motion(4), mode(1)].
+    # The env (the Kitchen's PandaOmron controller) steps [eef_pos(3), eef_rot(3), gripper(1),
+    # base(3), torso(1), mode(1)]; base_motion is base + torso.
     action=(ActionPart(key="end_effector_position", dim=3),
             ActionPart(key="end_effector_rotation", dim=3),
-            ActionPart(key="gripper_close", dim=1),
+            ActionPart(key="gripper_close", dim=1, binary=True),
             ActionPart(key="base_motion", dim=4),
-            ActionPart(key="control_mode", dim=1)),
+            ActionPart(key="control_mode", dim=1, binary=True)),
+    language="annotation.human.task_description",
     horizon=16,  # GR00T N1.5's h (Table 5)
 )
-"""The ``robocasa365`` preset: GR00T N1.5 / N1.6 fine-tuned on RoboCasa365 (PandaOmron)."""
+"""The ``robocasa365`` preset: GR00T N1.5 / N1.6 fine-tuned on RoboCasa365 (PandaOmron).
+
+Conventions and their source (robocasa 1.0.1, as installed by envs/robocasa/setup.sh):
+video, state and action keys and the state slices are those of
+``robocasa/models/assets/groot_dataset_assets/PandaOmron_modality.json``; the language key is
+``annotation.human.task_description`` (the modality file's annotation and
+``robocasa/wrappers/gym_wrapper.py``, which GR00T's RoboCasa evaluation drives); the action
+parts are joined in the env's order and ``gripper_close`` / ``control_mode`` -- binary-
+normalised in every N1.5 PandaOmron data config -- become -1 below 0.5 and +1 otherwise, as
+``PandaOmronKeyConverter.unmap_action`` does (0 would mean "hold" to the env's gripper).
+Stock N1.5 servers have no ``reset`` endpoint, and the client calls none there.
+Checked against that code in envs/robocasa/tests/test_presets_upstream.py.
+"""
 
 
 def mail_layout(spec: PolicySpec) -> GrootLayout:

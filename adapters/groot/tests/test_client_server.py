@@ -3,8 +3,10 @@ upstream-style servers written here from the wire format (msgpack + np.save), in
 broken, slow and killed ones."""
 
 import io
+import json
 import threading
 import time
+from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -21,7 +23,7 @@ from mail_groot.codec import PickleWarning
 LOST = {"H": (), "W": ("robot0_eye_in_hand",), "T": ("agentview", "sideview"),
         "B": tuple(c.name for c in CAMERAS)}
 DIALECTS = [("n1.6", "flat"), ("n1.6", "nested"), ("n1.5", "flat")]
-LANG = "annotation.human.action.task_description"
+LANG = "annotation.human.task_description"  # robocasa 1.0.1's modality file and gym wrapper
 
 
 @pytest.fixture
@@ -136,7 +138,7 @@ def robocasa_observation(wrist_missing=False):
             frames[name] = Frame.missing(name, step=40)
         else:
             frames[name] = Frame(camera=name, provenance=Provenance.CAMERA, step=40,
-                                 pixels=rng.integers(0, 256, (128, 128, 3), dtype=np.uint8))
+                                 pixels=rng.integers(0, 256, (256, 256, 3), dtype=np.uint8))
     return Observation(frames=frames, proprio=rng.normal(size=16), instruction="open the drawer",
                        step=40, query=5)
 
@@ -208,7 +210,7 @@ def test_robocasa365_request_format_and_action_assembly(api, fmt):
         assert set(video) == {"robot0_agentview_left", "robot0_agentview_right",
                               "robot0_eye_in_hand"}
         for v in video.values():
-            assert v.shape == (1, 1, 128, 128, 3) and v.dtype == np.uint8
+            assert v.shape == (1, 1, 256, 256, 3) and v.dtype == np.uint8
         np.testing.assert_array_equal(video["robot0_agentview_left"][0, 0],
                                       obs.frames["robot0_agentview_left"].pixels)
         assert not video["robot0_eye_in_hand"].any()  # zero placeholder
@@ -225,7 +227,42 @@ def test_robocasa365_request_format_and_action_assembly(api, fmt):
             assert o[LANG] == ["open the drawer"]
         parts = robocasa_action(prefix="")
         want = np.concatenate([parts[k][0] for k in DIMS], axis=1)[:8]
+        want[:, [6, 11]] = np.where(want[:, [6, 11]] >= 0.5, 1.0, -1.0)  # gripper, mode
         np.testing.assert_array_equal(chunk.actions, want)
+        g.close()
+    finally:
+        srv.close()
+
+
+GOLDEN = (Path(__file__).resolve().parents[3] / "envs/robocasa/tests/golden" /
+          "robocasa-1.0.1-reference.json")
+
+
+def test_robocasa365_preset_equals_robocasas_gym_wrapper_dimension_by_dimension():
+    """State keys sent and env actions decoded equal what robocasa 1.0.1's own gym wrapper
+    (PandaOmronKeyConverter.map_obs / unmap_action, the Kitchen controller's action split)
+    makes of the same robot state and the same GR00T outputs; golden produced by
+    `.venv-robocasa/bin/python envs/robocasa/tests/robocasa_probe.py GOLDEN` and checked
+    against robocasa there by envs/robocasa/tests/test_robocasa_real.py."""
+    golden = json.loads(GOLDEN.read_text())
+    samples = golden["actions"]
+    dims = {k.removeprefix("action."): len(v) for k, v in samples[0]["model"].items()}
+    chunk = {f"action.{k}": np.array([[samples[i % len(samples)]["model"][f"action.{k}"]
+                                       for i in range(16)]]) for k in dims}
+    srv = UpstreamStyleServer(lambda data: chunk, api="n1.5")
+    try:
+        g = client(srv.port, preset="robocasa365", api="n1.5", replan_steps=16)
+        for sample in golden["states"]:
+            obs = robocasa_observation()
+            obs = obs.model_copy(update={"proprio": np.array(sample["proprio"])})
+            actions = g.act(obs).actions
+            sent = srv.of("get_action")[-1]["data"]
+            assert {k for k in sent if k.startswith("state.")} == set(sample["groot"])
+            for key, want in sample["groot"].items():
+                np.testing.assert_allclose(sent[key][0, 0], want, rtol=0, atol=1e-6)
+            assert LANG in sent
+        for i, sample in enumerate(samples):
+            np.testing.assert_allclose(actions[i], sample["env"], rtol=0, atol=1e-12)
         g.close()
     finally:
         srv.close()

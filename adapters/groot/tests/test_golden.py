@@ -135,7 +135,9 @@ def test_stock_server_serves_our_client_with_default_config(rev):
         assert srv.of("ping")[0] == golden(rev, "ping.request")
         assert srv.of("get_action") == [golden(rev, "get_action.request")]
         assert srv.of("reset") == ([] if rev == "n1.5" else [golden(rev, "reset.request")])
-        np.testing.assert_array_equal(chunk.actions, golden_actions(rev)[:g.spec.horizon])
+        want = golden_actions(rev)[:g.spec.horizon].astype(np.float64)
+        want[:, [6, 11]] = np.where(want[:, [6, 11]] >= 0.5, 1.0, -1.0)  # gripper, mode
+        np.testing.assert_array_equal(chunk.actions, want)
         assert chunk.actions.shape == (16, 12)
         g.close()
     finally:
@@ -253,7 +255,8 @@ def test_the_readmes_custom_layout_is_a_valid_config():
                                       np.array([M.INSTRUCTION])])
 def test_mail_serve_takes_the_language_in_every_form_gr00t_clients_send(language):
     policy = GoldenPolicy("n1.5")
-    server = serve(policy, "groot", port=0, layout=ROBOCASA365, api="n1.5").start()
+    layout = ROBOCASA365.model_copy(update={"language": M.N15_LANGUAGE})  # the golden's key
+    server = serve(policy, "groot", port=0, layout=layout, api="n1.5").start()
     try:
         n15 = MsgpackSerializer("n1.5")
         request = n15.from_bytes(golden("n1.5", "get_action.request.unbatched"))

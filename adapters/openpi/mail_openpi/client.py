@@ -42,6 +42,7 @@ class _Plan:
     state_indices: tuple[int, ...] | None
     state_dim: int | None
     action_indices: tuple[int, ...] | None
+    binary_actions: tuple[int, ...]
     action_dim: int
     action_horizon: int | None
     horizon: int
@@ -85,6 +86,9 @@ class OpenPIPolicy:
         action_dim: int | None = Field(None, gt=0, description="env action dimension")
         action_indices: tuple[int, ...] | None = Field(
             None, description="columns of the server's action vector, in env order")
+        binary_actions: tuple[int, ...] | None = Field(
+            None, description="env action columns mapped to +1 where >= 0.5, else -1 "
+            "(RoboCasa's gripper and control mode)")
         action_horizon: int | None = Field(None, gt=0, description="server chunk length")
         replan_steps: int | None = Field(
             None, gt=0, description="actions of each chunk used before re-querying "
@@ -116,7 +120,8 @@ class OpenPIPolicy:
         p = self._plan
         self.spec = PolicySpec(
             cameras=p.cameras, action_dim=p.action_dim, horizon=p.horizon,
-            proprio_dim=p.state_dim if p.state_indices is None else None,
+            proprio_dim=p.state_dim if p.state_indices is None or "state_indices" not in
+            c.model_fields_set else None,
             supports_masks=p.supports_masks, weights=p.weights)
 
     # -- configuration -------------------------------------------------------------------
@@ -146,8 +151,8 @@ class OpenPIPolicy:
             base = {"state_dim": None, "action_indices": None, "image_size": None,
                     "supports_masks": False}
         val = {f: getattr(c, f) if f in given else base.get(f) for f in (
-            "cameras", "keys", "state_dim", "action_dim", "action_indices", "action_horizon",
-            "image_size", "supports_masks")}
+            "cameras", "keys", "state_indices", "state_dim", "action_dim", "action_indices",
+            "binary_actions", "action_horizon", "image_size", "supports_masks")}
         cams = tuple(val["cameras"])
         missing = sorted({x.name for x in cams} - set(val["keys"].images))
         if missing:
@@ -155,6 +160,10 @@ class OpenPIPolicy:
         if val["action_indices"] is not None and len(val["action_indices"]) != val["action_dim"]:
             raise ValueError(f"action_indices has {len(val['action_indices'])} entries but "
                              f"action_dim is {val['action_dim']}")
+        bad = [i for i in val["binary_actions"] or () if not 0 <= i < val["action_dim"]]
+        if bad:
+            raise ValueError(f"binary_actions {bad} are not columns of a {val['action_dim']}-D "
+                             "action")
         horizon = c.replan_steps or base.get("replan_steps") or val["action_horizon"]
         if horizon is None:
             raise ValueError(f"openpi preset {c.preset!r}: set replan_steps or action_horizon")
@@ -167,8 +176,10 @@ class OpenPIPolicy:
                              f"{val['action_horizon']}")
         ext = {"on": True, "off": False, "auto": isinstance(mail, dict)}[c.mail_extensions]
         return _Plan(cameras=cams, keys=val["keys"],
-                     state_indices=c.state_indices, state_dim=val["state_dim"],
-                     action_indices=val["action_indices"], action_dim=val["action_dim"],
+                     state_indices=val["state_indices"], state_dim=val["state_dim"],
+                     action_indices=val["action_indices"],
+                     binary_actions=tuple(val["binary_actions"] or ()),
+                     action_dim=val["action_dim"],
                      action_horizon=val["action_horizon"], horizon=horizon,
                      image_size=val["image_size"], supports_masks=bool(val["supports_masks"]),
                      extensions=ext, weights=c.weights or weights)
@@ -383,6 +394,10 @@ class OpenPIPolicy:
         if not np.all(np.isfinite(a)):
             rows = sorted(set(np.argwhere(~np.isfinite(a))[:, 0].tolist()))
             raise RemotePolicyError(f"{where}: NaN/inf in actions, rows {rows}")
+        if p.binary_actions:
+            a = np.array(a, dtype=np.float64)
+            cols = list(p.binary_actions)
+            a[:, cols] = np.where(a[:, cols] >= 0.5, 1.0, -1.0)
         return a
 
 

@@ -164,29 +164,59 @@ ALOHA = {
 }
 """``aloha``: openpi's ``pi0_aloha*`` servers (``AlohaInputs``: nested ``images``, (3, H, W))."""
 
-# RoboCasa365 (PandaOmron): LeRobot datasets store the 12-D action in key order
-# [base_motion(4), control_mode(1), eef_pos(3), eef_rot(3), gripper(1)]; the environment
-# steps [eef_pos(3), eef_rot(3), gripper(1), base_motion(4), control_mode(1)].
-_LEROBOT_TO_ENV = (5, 6, 7, 8, 9, 10, 11, 0, 1, 2, 3, 4)
+# RoboCasa365 (PandaOmron), as the RoboCasa benchmark's pi0.5 client and policy transforms
+# build it: robocasa-benchmark/openpi @ 5a6beda9ff99da30b4e1b59320f6a32971d7c397,
+# examples/robocasa/main.py and src/openpi/policies/robocasa_policy.py (the fork whose
+# pi05_pretrain_human300 checkpoint the paper cites; see the preset's docstring for how each
+# convention was established).
+# The env's proprio is the dataset state (base_pos 0:3, base_quat 3:7, eef_pos_rel 7:10,
+# eef_quat_rel 10:14, gripper_qpos 14:16); the client sends
+# [eef_pos_rel, eef_quat_rel, base_pos, base_quat, gripper_qpos].
+_ROBOCASA365_STATE = (7, 8, 9, 10, 11, 12, 13, 0, 1, 2, 3, 4, 5, 6, 14, 15)
 
 ROBOCASA365 = {
     "cameras": (
-        CameraSpec(name="robot0_agentview_left", role=Role.THIRD_PERSON),
-        CameraSpec(name="robot0_agentview_right", role=Role.THIRD_PERSON),
-        CameraSpec(name="robot0_eye_in_hand", role=Role.WRIST),
+        CameraSpec(name="robot0_agentview_left", role=Role.THIRD_PERSON, height=256, width=256),
+        CameraSpec(name="robot0_agentview_right", role=Role.THIRD_PERSON, height=256,
+                   width=256),
+        CameraSpec(name="robot0_eye_in_hand", role=Role.WRIST, height=256, width=256),
     ),
     "keys": OpenPIKeys(images={"robot0_agentview_left": "observation/image",
                                "robot0_agentview_right": "observation/right_image",
                                "robot0_eye_in_hand": "observation/wrist_image"}),
-    # 16-D observation/state in RoboCasa365 dataset order: base_pos(3), base_quat(4),
-    # eef_pos relative to base(3), eef_quat relative to base(4), gripper_qpos(2).
+    "state_indices": _ROBOCASA365_STATE,
     "state_dim": 16,
+    # The reply's actions[:, :12] are in the env's order (robocasa's ACTION_KEY_ORDERING_HDF5:
+    # eef_pos 0:3, eef_rot 3:6, gripper 6, base 7:10, torso 10, mode 11), used as they are;
+    # gripper and control mode are thresholded at 0.5 to -1/+1, as robocasa's gym wrapper
+    # (PandaOmronKeyConverter.unmap_action) does.
     "action_dim": 12,
-    "action_indices": _LEROBOT_TO_ENV,
+    "action_indices": tuple(range(12)),
+    "binary_actions": (6, 11),
     "action_horizon": 50,  # pi0.5's h (Table 5)
+    "replan_steps": 5,  # the benchmark client's replan_steps
     "image_size": 224,
 }
-"""The ``robocasa365`` preset: a pi0 / pi0.5 server fine-tuned on RoboCasa365."""
+"""The ``robocasa365`` preset: the RoboCasa benchmark's pi0.5 (``pi05_pretrain_human300``).
+
+Each convention and where it comes from (upstream: robocasa-benchmark/openpi @ 5a6beda9ff99,
+``examples/robocasa/main.py`` (client) and ``src/openpi/policies/robocasa_policy.py``):
+
+* images: 256² renders (the gym wrapper's camera size) resized-with-pad to 224;
+  ``observation/image`` = left agentview, ``observation/right_image`` = right agentview,
+  ``observation/wrist_image`` = eye-in-hand (the client's keys).
+* ``observation/state`` (16): ``robot0_base_to_eef_pos``, ``robot0_base_to_eef_quat``,
+  ``robot0_base_pos``, ``robot0_base_quat``, ``robot0_gripper_qpos`` (the client's
+  concatenation order), i.e. proprio[7:14] + proprio[0:7] + proprio[14:16].
+* actions: ``actions[:, :12]`` in env order, no permutation; gripper (6) and control mode
+  (11) mapped to +1 where >= 0.5, else -1 (robocasa's ``unmap_action``); replan every 5 of 50.
+
+The upstream repository could not be read from this project's machines (it is not in the
+code index); the state and action order were taken from three independent public readings of
+those two files that agree (each quoting the commit) and from the issue that reported the bug;
+the threshold, image size and env action order are checked against robocasa 1.0.1 itself
+(envs/robocasa/tests/test_presets_upstream.py).
+"""
 
 PRESETS: dict[str, dict] = {"libero": LIBERO, "droid": DROID, "aloha": ALOHA,
                             "robocasa365": ROBOCASA365}

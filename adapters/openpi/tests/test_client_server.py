@@ -1,10 +1,12 @@
 """OpenPIPolicy against real websocket servers on loopback: `mail serve`, and servers built
 from openpi-client's own pieces, including broken, slow and killed ones."""
 
+import json
 import signal
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -145,13 +147,13 @@ def robocasa_observation(wrist_missing=False):
             frames[name] = Frame.missing(name, step=40)
         else:
             frames[name] = Frame(camera=name, provenance=Provenance.CAMERA, step=40,
-                                 pixels=rng.integers(0, 256, (128, 128, 3), dtype=np.uint8))
+                                 pixels=rng.integers(0, 256, (256, 256, 3), dtype=np.uint8))
     return Observation(frames=frames, proprio=rng.normal(size=16), instruction="open the drawer",
                        step=40, query=5)
 
 
 def lerobot_chunk(obs=None):
-    return {"actions": np.arange(50 * 12, dtype=np.float32).reshape(50, 12)}
+    return {"actions": np.arange(50 * 12, dtype=np.float32).reshape(50, 12) / 300 - 0.3}
 
 
 @pytest.mark.parametrize("replan_steps", [None, 8])
@@ -160,7 +162,9 @@ def test_robocasa365_request_keys_images_and_action_layout(replan_steps):
     try:
         kw = {"replan_steps": replan_steps} if replan_steps else {}
         pi = client(srv.port, preset="robocasa365", **kw)
-        assert pi.spec.action_dim == 12 and pi.spec.horizon == (replan_steps or 50)
+        # the benchmark client replans every 5 of pi0.5's 50 actions
+        assert pi.spec.action_dim == 12 and pi.spec.horizon == (replan_steps or 5)
+        assert pi.spec.proprio_dim == 16
         assert {c.name: c.role for c in pi.spec.cameras} == {
             "robot0_agentview_left": Role.THIRD_PERSON,
             "robot0_agentview_right": Role.THIRD_PERSON, "robot0_eye_in_hand": Role.WRIST}
@@ -177,13 +181,53 @@ def test_robocasa365_request_keys_images_and_action_layout(replan_steps):
         assert req["observation/availability"] == {"observation/image": True,
                                                    "observation/right_image": True,
                                                    "observation/wrist_image": False}
-        np.testing.assert_array_equal(req["observation/state"], obs.proprio)
+        # the benchmark client's state: eef_pos_rel, eef_quat_rel, base_pos, base_quat, gripper
+        p = obs.proprio
+        np.testing.assert_array_equal(req["observation/state"],
+                                      np.concatenate([p[7:14], p[0:7], p[14:16]]))
         assert req["prompt"] == "open the drawer"
-        # LeRobot [base(4), mode(1), pos(3), rot(3), grip(1)] → env [pos, rot, grip, base, mode]
-        a = lerobot_chunk()["actions"]
-        want = a[:, [5, 6, 7, 8, 9, 10, 11, 0, 1, 2, 3, 4]][:pi.spec.horizon]
+        # actions in env order as they come; gripper (6) and mode (11) thresholded at 0.5
+        want = lerobot_chunk()["actions"][:pi.spec.horizon].astype(np.float64)
+        want[:, [6, 11]] = np.where(want[:, [6, 11]] >= 0.5, 1.0, -1.0)
         np.testing.assert_array_equal(chunk.actions, want)
+        assert set(np.unique(chunk.actions[:, [6, 11]])) <= {-1.0, 1.0}
         assert "round_trip_ms" in chunk.metadata["remote"]
+        pi.close()
+    finally:
+        srv.close()
+
+
+GOLDEN = (Path(__file__).resolve().parents[3] / "envs/robocasa/tests/golden" /
+          "robocasa-1.0.1-reference.json")
+
+
+def test_robocasa365_preset_against_robocasa_dimension_by_dimension():
+    """The state sent is the benchmark client's concatenation of robosuite's observables, and
+    decoded actions equal the env actions robocasa 1.0.1's own gym wrapper steps (unmap_action,
+    then the Kitchen controller's split) for the same outputs in env order (robocasa's
+    ACTION_KEY_ORDERING_HDF5); golden produced by `.venv-robocasa/bin/python
+    envs/robocasa/tests/robocasa_probe.py GOLDEN`, checked against robocasa by
+    envs/robocasa/tests/test_robocasa_real.py."""
+    golden = json.loads(GOLDEN.read_text())
+    order = ("end_effector_position", "end_effector_rotation", "gripper_close", "base_motion",
+             "control_mode")  # robocasa's ACTION_KEY_ORDERING_HDF5
+    rows = [np.concatenate([s["model"][f"action.{k}"] for k in order]) for s in golden["actions"]]
+    srv = UpstreamStyleServer(lambda obs: {"actions": np.array([rows[i % len(rows)]
+                                                                for i in range(50)])})
+    try:
+        pi = client(srv.port, preset="robocasa365", replan_steps=len(rows))
+        for sample in golden["states"]:
+            obs = robocasa_observation().model_copy(update={"proprio": np.array(sample["proprio"])})
+            actions = pi.act(obs).actions
+            g = sample["groot"]  # robosuite's observables, named as robocasa's gym wrapper does
+            want = np.concatenate([g["state.end_effector_position_relative"],
+                                   g["state.end_effector_rotation_relative"],
+                                   g["state.base_position"], g["state.base_rotation"],
+                                   g["state.gripper_qpos"]])
+            np.testing.assert_allclose(srv.requests[-1]["observation/state"], want, rtol=0,
+                                       atol=1e-6)
+        for i, sample in enumerate(golden["actions"]):
+            np.testing.assert_allclose(actions[i], sample["env"], rtol=0, atol=1e-12)
         pi.close()
     finally:
         srv.close()

@@ -1,7 +1,7 @@
 """RoboCasa365's proprioception is the 16-D dataset state its checkpoints were trained on.
 
-Checked without robocasa: the state function, the declared layout, and that the openpi and
-GR00T ``robocasa365`` presets accept it.
+Checked without robocasa: the state function and the declared layout (test_robocasa_real.py
+checks the env's state against robosuite's own observables in .venv-robocasa).
 """
 
 import math
@@ -16,8 +16,8 @@ def test_end_effector_is_expressed_in_the_base_frame():
     base_mat = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     base_pos = np.array([1.0, 2.0, 0.0])
     base_quat = np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])  # xyzw
-    eef_world = np.concatenate([[1.0, 3.0, 0.5], base_quat, [0.02, -0.02]])
-    s = robocasa365_state(base_pos, base_mat, eef_world)
+    s = robocasa365_state(base_pos, base_mat, np.array([1.0, 3.0, 0.5]), base_mat,
+                          np.array([0.02, -0.02]))
     assert s.shape == (16,)
     np.testing.assert_allclose(s[0:3], base_pos)
     np.testing.assert_allclose(s[3:7], base_quat, atol=1e-12)
@@ -27,9 +27,11 @@ def test_end_effector_is_expressed_in_the_base_frame():
 
 
 def test_layout_matches_the_presets():
-    from mail_groot import layout as groot_layout  # noqa: F401 — preset module imports
+    from mail_groot.layout import ROBOCASA365 as GROOT
     from mail_openpi.keys import ROBOCASA365
 
     assert RoboCasaEnv.PROPRIO_DIM == ROBOCASA365["state_dim"] == 16
+    assert sorted(ROBOCASA365["state_indices"]) == list(range(16))
+    assert [(s.start, s.stop) for s in GROOT.state] == list(PROPRIO_LAYOUT_MOBILE.values())
     covered = sorted(i for lo, hi in PROPRIO_LAYOUT_MOBILE.values() for i in range(lo, hi))
     assert covered == list(range(16))

@@ -60,6 +60,16 @@ def test_registered_through_the_plugin_path(manager):
 @pytest.mark.skipif(importlib.util.find_spec("robocasa") is not None,
                     reason="robocasa is installed here")
 def test_robocasa_missing_says_what_to_install():
-    with pytest.raises(RuntimeError, match=r"runs on RoboCasa, which is not installed: install "
-                       r"RoboCasa365 1\.0\.1.*pip install -e robocasa"):
+    with pytest.raises(RuntimeError, match=r"runs on RoboCasa, which is not installed here: "
+                       r"build RoboCasa365 1\.0\.1's environment with `bash envs/robocasa/"
+                       r"setup\.sh`.*ROBOCASA_ASSETS_PATH"):
         RoboCasaSuite().make_env("OpenDrawer")
+
+
+def test_renders_as_the_backbones_were_trained():
+    # robocasa's gym wrapper (PandaOmronKeyConverter.get_camera_config) renders 256² images,
+    # at robosuite's full quality; pi0.5 and GR00T were trained on those.
+    s = RoboCasaSuite()
+    assert s.data.image_size == 256 and s.config.fast_render is False
+    assert {(t.height, t.width) for task in s.tasks for t in task.cameras} == {(256, 256)}
+    assert RoboCasaSuite(fast_render=True).config.fast_render is True

@@ -7,7 +7,7 @@ backend: robocasa
 description: RoboCasa365 Atomic-Seen, PandaOmron, target kitchens and object instances
 robot: PandaOmron
 control_hz: 20
-image_size: 128
+image_size: 256
 n_bench: 50
 n_train: 0
 settle_steps: 10
