@@ -193,8 +193,7 @@ ROBOCASA365 = {
     "action_dim": 12,
     "action_indices": tuple(range(12)),
     "binary_actions": (6, 11),
-    "action_horizon": 50,  # pi0.5's h (Table 5)
-    "replan_steps": 5,  # the benchmark client's replan_steps
+    "action_horizon": 50,  # pi0.5's h (Table 5); the arm's query_interval (8) decides replanning
     "image_size": 224,
 }
 """The ``robocasa365`` preset: the RoboCasa benchmark's pi0.5 (``pi05_pretrain_human300``).
@@ -209,7 +208,8 @@ Each convention and where it comes from (upstream: robocasa-benchmark/openpi @ 5
   ``robot0_base_pos``, ``robot0_base_quat``, ``robot0_gripper_qpos`` (the client's
   concatenation order), i.e. proprio[7:14] + proprio[0:7] + proprio[14:16].
 * actions: ``actions[:, :12]`` in env order, no permutation; gripper (6) and control mode
-  (11) mapped to +1 where >= 0.5, else -1 (robocasa's ``unmap_action``); replan every 5 of 50.
+  (11) mapped to +1 where >= 0.5, else -1 (robocasa's ``unmap_action``). The benchmark
+  client replans every 5 of the 50 actions; MAIL-Bench's arms query every 8 (Table 5).
 
 The upstream repository could not be read from this project's machines (it is not in the
 code index); the state and action order were taken from three independent public readings of

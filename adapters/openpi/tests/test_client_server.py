@@ -162,8 +162,7 @@ def test_robocasa365_request_keys_images_and_action_layout(replan_steps):
     try:
         kw = {"replan_steps": replan_steps} if replan_steps else {}
         pi = client(srv.port, preset="robocasa365", **kw)
-        # the benchmark client replans every 5 of pi0.5's 50 actions
-        assert pi.spec.action_dim == 12 and pi.spec.horizon == (replan_steps or 5)
+        assert pi.spec.action_dim == 12 and pi.spec.horizon == (replan_steps or 50)
         assert pi.spec.proprio_dim == 16
         assert {c.name: c.role for c in pi.spec.cameras} == {
             "robot0_agentview_left": Role.THIRD_PERSON,
