@@ -120,3 +120,25 @@ def test_golden_reference_is_what_robocasa_produces_now():
                     np.testing.assert_allclose(x[k], y[k], rtol=0, atol=1e-9)
             else:
                 np.testing.assert_allclose(x, y, rtol=0, atol=1e-9)
+
+
+def test_snapshot_restores_the_sites_robocasa_fixtures_write(probe):
+    # Sink / Stove / CoffeeMachine show water and flames by writing site_rgba / site_size
+    probe.step(np.random.default_rng(2).uniform(-1, 1, 12))
+    shot = probe.snapshot()
+    rgba, size = np.array(probe.m.site_rgba), np.array(probe.m.site_size)
+    probe.m.site_rgba[:, 3] = 0.5  # "water on"
+    probe.m.site_size[:, 0] *= 2
+    assert probe.snapshot() != shot  # the sites are part of the state
+    probe.restore(shot)
+    np.testing.assert_array_equal(probe.m.site_rgba, rgba)
+    np.testing.assert_array_equal(probe.m.site_size, size)
+
+
+def test_scene_seed_seeds_numpys_global_generator(probe):
+    # robocasa's counters draw their colours from np.random (models/fixtures/counter.py)
+    probe._reseed(7)
+    a = np.random.uniform(size=3)
+    np.random.seed(123)
+    probe._reseed(7)
+    np.testing.assert_array_equal(np.random.uniform(size=3), a)
