@@ -6,7 +6,8 @@ from mail_sdk.hookspecs import hookimpl
 @hookimpl
 def register_envs(register):
     register("robocasa", "mail_robocasa.env:RoboCasaEnv",
-             description="RoboCasa365 kitchens (PandaOmron); needs robocasa 1.0.1 installed")
+             description="RoboCasa365 kitchens (PandaOmron); runs in .venv-robocasa "
+                         "(bash envs/robocasa/setup.sh: robocasa 1.0.1)")
 
 
 @hookimpl
