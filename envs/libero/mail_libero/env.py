@@ -9,7 +9,10 @@ hash-checked store — with what differs in LIBERO and robosuite 1.4:
   noise, hard resets), minus its cameras: this env renders only what is asked.
 * **The control step** is robosuite 1.4's ``MujocoEnv.step`` (``forward``, ``_pre_action``,
   ``step`` per substep), not 1.5's ``step1`` / ``step2``, and LIBERO's ``_post_action``
-  (object-state updates) — so a rollout equals LIBERO's own, step for step (tested).
+  (object-state updates) — so a rollout equals LIBERO's own, step for step (tested). One
+  deliberate difference: proprio and images are of the state after the step (``mj_forward``),
+  whereas LIBERO reads its observations one 2 ms substep stale; a fork must not depend on
+  quantities the state does not hold.
 * **Frozen scenes** are the task's 50 official initial states, settled as openpi's
   ``examples/libero/main.py`` does: ``env.seed(7)`` once, then per episode ``reset()`` (a hard
   reset: LIBERO re-places its fixtures from ``np.random``, which the initial state does not
@@ -31,6 +34,7 @@ Action: 7-D OSC_POSE delta (world frame, scaled by 0.05 m / 0.5 rad) + gripper (
 from __future__ import annotations
 
 import logging
+import math
 import os
 from typing import Any
 
@@ -55,9 +59,9 @@ def axis_angle(quat_xyzw: np.ndarray) -> np.ndarray:
     q = np.array(quat_xyzw, dtype=np.float64)
     q[3] = min(max(q[3], -1.0), 1.0)
     den = np.sqrt(1.0 - q[3] * q[3])
-    if np.isclose(den, 0.0):
+    if math.isclose(den, 0.0):
         return np.zeros(3)
-    return (q[:3] * 2.0 * np.arccos(q[3])) / den
+    return (q[:3] * 2.0 * math.acos(q[3])) / den  # math.acos: np.arccos differs in the last bit
 
 
 class _Robot14:
