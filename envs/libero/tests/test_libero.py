@@ -195,3 +195,65 @@ def test_the_ladder_runs_on_a_libero_task_through_the_env_boundary(libero, tmp_p
     assert rep.returncode == 0, rep.stderr
     assert "| expert | 1.000 | 1.000 |" in rep.stdout and "**1.000**" in rep.stdout, rep.stdout
     assert f"| {TASK} | 1 |" in rep.stdout
+
+
+@pytest.mark.slow
+def test_the_pi05_arms_file_sends_what_openpis_libero_client_sends(libero, tmp_path):
+    """examples/arms/libero.yaml against openpi-server's WebsocketPolicyServer (PyPI) serving a
+    policy that reads a request as openpi's LiberoInputs does: at every query the state is
+    openpi's 8-D LIBERO state of the env, the images 224² resize-with-pad of the 256² frames,
+    the prompt the task's instruction; a chunk's first 5 actions are executed."""
+    openpi_server = pytest.importorskip("openpi_server", reason="pip install openpi-server==0.1.0")
+    import socket
+    import threading
+
+    import numpy as np
+    from openpi_client import base_policy, image_tools
+
+    class LiberoInputsLike(base_policy.BasePolicy):
+        def __init__(self):
+            self.seen = []
+
+        def infer(self, obs: dict) -> dict:
+            self.seen.append({"image": np.asarray(obs["observation/image"]),
+                              "wrist": np.asarray(obs["observation/wrist_image"]),
+                              "state": np.asarray(obs["observation/state"]),
+                              "prompt": obs["prompt"]})
+            return {"actions": np.tile([0.0] * 6 + [-1.0], (10, 1))}  # hold, gripper open
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    policy = LiberoInputsLike()
+    server = openpi_server.WebsocketPolicyServer(policy, host="127.0.0.1", port=port)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    arms = yaml.safe_load((ROOT / "examples/arms/libero.yaml").read_text())
+    arms["arms"] = arms["arms"][:1]
+    arms["arms"][0]["policy"]["config"]["port"] = port
+    (tmp_path / "pi05.yaml").write_text(yaml.safe_dump(arms))
+    r = mail("run", str(tmp_path / "pi05.yaml"), "--suite", SUITE, "--tasks", TASK,
+             "--scenes", "1", "--cells", "none", "--workers", "1", "--no-progress",
+             "--store", str(tmp_path / "pi05.sqlite"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "healthy  0/1 scenes solved" in r.stdout, r.stdout  # holding still solves nothing
+    assert len(policy.seen) == 220 // 5  # replan_steps 5 over the 220-step episode limit
+    first = policy.seen[0]
+    want = in_libero("""
+        import json
+        from mail_sdk.plugins import make_suite
+        s = make_suite("libero-spatial")
+        env = s.make_env(%r)
+        env.reset(s.scenes(%r)[0])
+        img = env.render(["agentview", "robot0_eye_in_hand"])
+        print(json.dumps({"state": env.proprio()[:8].tolist(),
+                          **{k: v.tobytes().hex() for k, v in img.items()}}))
+        env.close()
+        """ % (TASK, TASK))
+    np.testing.assert_array_equal(first["state"], want["state"])
+    for key, cam in (("image", "agentview"), ("wrist", "robot0_eye_in_hand")):
+        frame = np.frombuffer(bytes.fromhex(want[cam]), np.uint8).reshape(256, 256, 3)
+        np.testing.assert_array_equal(first[key], image_tools.convert_to_uint8(
+            image_tools.resize_with_pad(frame, 224, 224)), err_msg=cam)
+    assert first["prompt"] == yaml.safe_load((ROOT / "envs/libero/mail_libero/data" /
+                                              f"{SUITE}.yaml").read_text())["tasks"][0]["instruction"]
+    assert first["image"].std() > 10  # a real scene, not a placeholder
