@@ -7,7 +7,8 @@
 #   bash scripts/setup.sh --tests    also what the test suite needs: the test extras, the
 #                                    upstream peers (openpi-server, vla-eval), the test-only
 #                                    plugins and the simulator / policy-stack environments
-#                                    (.venv-robosuite, .venv-lerobot)
+#                                    (.venv-robosuite, .venv-lerobot, .venv-robocasa,
+#                                    .venv-libero)
 # Test-only plugins go to .test-plugins/, outside the venv: the test suite puts that folder on
 # its path, so they never show up in this environment's `mail plugins`.
 set -euo pipefail
@@ -38,7 +39,8 @@ EXTRAS="ray,report"
 [ "$TESTS" = 1 ] && EXTRAS="$EXTRAS,test"
 pip install -q -e ".[$EXTRAS]" -e "envs/robosuite[embedded]" -e envs/robocasa \
   -e policies/reference -e adapters/openpi -e adapters/groot -e adapters/lerobot \
-  -e adapters/vla_eval -e predictors/flow -e "predictors/persistworld[tiny]" -e gates
+  -e adapters/vla_eval -e predictors/flow -e "predictors/persistworld[tiny]" -e gates \
+  -e envs/libero
 pip uninstall -y -q opencv-python || true
 pip install -q --force-reinstall --no-deps opencv-python-headless==4.11.0.86
 
@@ -51,8 +53,12 @@ if [ "$TESTS" = 1 ]; then
   pip install -q --no-deps --no-compile --target .test-plugins \
     tests/plugin_fixture examples/custom_adapter examples/custom_world_model
   # Other Python environments the tests talk to (docs/simulator-environments.md): the
-  # embedded suite's simulator in a child interpreter, and LeRobot on its own pins.
+  # embedded suite's simulator in a child interpreter, LeRobot on its own pins, real robocasa
+  # (no kitchen assets) and LIBERO with the scenes of the task its scripted expert solves.
   bash envs/robosuite/setup.sh
   bash adapters/lerobot/setup.sh
+  bash envs/robocasa/setup.sh
+  bash envs/libero/setup.sh libero-spatial \
+    --task pick_up_the_black_bowl_between_the_plate_and_the_ramekin_and_place_it_on_the_plate
 fi
 python -c "import cv2, mujoco, robosuite, torch, mail_sdk; print('setup ok: mail-sdk', mail_sdk.__version__, 'torch', torch.__version__, 'mujoco', mujoco.__version__)"

@@ -25,5 +25,5 @@ VENV=.venv-libero
 "$VENV/bin/python" -m pip install -q --force-reinstall --no-deps opencv-python-headless==4.11.0.86
 "$VENV/bin/python" -c "import mujoco, robosuite, libero.libero, mail_sdk.envd, mail_libero; print('$VENV ok: mail-sdk', mail_sdk.__version__, 'robosuite', robosuite.__version__, 'mujoco', mujoco.__version__)"
 if [ $# -gt 0 ]; then
-  MAIL_ENV_PYTHON=in-process "$VENV/bin/python" -m mail_sdk.cli scenes build "$@"
+  MAIL_ENV_PYTHON=in-process "$VENV/bin/python" -m mail_sdk.cli scenes build --missing "$@"
 fi

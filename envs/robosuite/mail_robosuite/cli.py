@@ -19,6 +19,8 @@ def add_parser(sub) -> None:
                    "default: $MAIL_SCENES_DIR, the package (shipped suites) or ~/.cache")
     b.add_argument("--task", action="append", help="only this task (repeatable)")
     b.add_argument("--force", action="store_true", help="replace existing scenes")
+    b.add_argument("--missing", action="store_true",
+                   help="build only the tasks not built yet (e.g. a setup script run again)")
     b.set_defaults(func=run_build)
 
     v = ssub.add_parser("verify", help="check every scene file against its content hash")
@@ -84,7 +86,7 @@ def run_build(args) -> int:
     try:
         freezer = suite.freezer()
         root = build_scenes(data, freezer, args.out, tasks=args.task, force=args.force,
-                            versions=freezer.versions())
+                            missing=args.missing, versions=freezer.versions())
     except (SceneError, RuntimeError, LookupError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -266,6 +266,7 @@ def build_scenes(
     *,
     tasks: Iterable[str] | None = None,
     force: bool = False,
+    missing: bool = False,
     log: Callable[[str], None] = print,
     versions: dict[str, str] | None = None,
 ) -> Path:
@@ -279,6 +280,7 @@ def build_scenes(
             (default: ``SceneStore.default_root``).
         tasks: only these tasks (the others keep their scenes when the store exists).
         force: replace existing scenes; without it an existing task is an error.
+        missing: build only the tasks the (current) store lacks: a setup script run again.
         log: progress lines.
         versions: simulator versions to record in the manifest.
 
@@ -294,6 +296,11 @@ def build_scenes(
         old = json.loads((root / MANIFEST).read_text())
         stale = old.get("suite_sha256") != data.sha256() or old.get("format") != FORMAT
         have = set(old.get("tasks", {}))
+        if missing and not stale and not force:
+            names = [t for t in names if t not in have]
+            if not names:
+                log(f"{root}: every task asked for is already built")
+                return root
         if not force and (stale or have & set(names)):
             what = "stale (built from other suite data)" if stale else \
                 f"already has tasks {sorted(have & set(names))}"

@@ -73,6 +73,20 @@ def test_rebuild_is_byte_identical_and_partial_builds_keep_the_rest(tmp_path):
     assert SceneStore.open(d, tmp_path).verify() == []
 
 
+def test_missing_builds_only_the_tasks_the_store_lacks(tmp_path):
+    """A setup script run again (``mail scenes build --missing``) keeps what is built."""
+    d = tiny_suite()
+    build_scenes(d, fake_freeze(), tmp_path, tasks=["Door"], log=lambda s: None)
+    before = (tmp_path / "embedded" / "Door").exists()
+    calls = []
+    build_scenes(d, fake_freeze(calls), tmp_path, missing=True, log=lambda s: None)
+    assert before and calls and "Door" not in {c[0] for c in calls}
+    calls.clear()
+    build_scenes(d, fake_freeze(calls), tmp_path, missing=True, log=lambda s: None)
+    assert calls == []  # everything built: nothing frozen again
+    assert SceneStore.open(d, tmp_path).verify() == []
+
+
 def test_a_failed_build_leaves_the_old_store(tmp_path):
     d = tiny_suite()
     build_scenes(d, fake_freeze(), tmp_path, log=lambda s: None)
