@@ -152,9 +152,31 @@ def check_mask_invariance(policy) -> None:
                 "visual tokens through the attention mask, or declare supports_masks=False")
 
 
+def check_policy_fork(policy) -> None:
+    """A Forkable policy restores exactly: a fault rollout forked from its healthy rollout's
+    state answers as a replay from step 0 would (mail_sdk.bench.forks)."""
+    if not isinstance(policy, Forkable):
+        return
+    s = policy.spec
+    obs = [make_observation(s.cameras, s.proprio_dim or 9, seed=i, query=i) for i in range(3)]
+    policy.reset(7, INSTRUCTION)
+    _act(policy, obs[0], "query 0")
+    blob = policy.snapshot()
+    a = [_act(policy, o, f"query {o.query}").actions for o in obs[1:]]
+    _episode(policy, seed=8)  # somewhere else, then back
+    policy.reset(7, INSTRUCTION)
+    policy.restore(blob)
+    b = [_act(policy, o, f"query {o.query} after restore").actions for o in obs[1:]]
+    if not all(np.array_equal(x, y) for x, y in zip(a, b)):
+        raise CheckFailed("reset(seed=7), restore(snapshot()) and the same observations gave "
+                          "other chunks: the snapshot misses part of the policy's state (its "
+                          "RNG, its history), so a forked fault rollout would differ from a "
+                          "replay; save all of it, or do not declare snapshot/restore")
+
+
 POLICY_CHECKS: list[Callable] = [
     check_policy_spec, check_healthy, check_each_role_missing, check_all_vision_missing,
-    check_seed_determinism, check_mask_invariance,
+    check_seed_determinism, check_mask_invariance, check_policy_fork,
 ]
 
 

@@ -165,12 +165,17 @@ class Env(Protocol):
 
 @runtime_checkable
 class Forkable(Protocol):
-    """An env whose complete state can be saved and restored exactly, so a rollout forks."""
+    """An env or a policy whose complete state can be saved and restored exactly, so a rollout
+    forks: a fault rollout starts from its healthy rollout's state at T_f instead of replaying
+    the prefix (``mail_sdk.bench.forks``). Both must declare it, or fault rollouts replay."""
 
     def snapshot(self) -> bytes:
-        """Complete state: simulator integration state and controller/gripper state."""
+        """Complete state. An env: simulator integration state and controller/gripper state.
+        A policy (after ``reset``, between queries): its RNG and whatever history it keeps."""
 
-    def restore(self, snapshot: bytes) -> None: ...
+    def restore(self, snapshot: bytes) -> None:
+        """Set the state ``snapshot`` holds (an env: of the same task; a policy: after
+        ``reset`` with the same seed and instruction)."""
 
 
 @runtime_checkable

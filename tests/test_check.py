@@ -89,6 +89,37 @@ def test_mask_leak_is_caught():
                           "missing")
 
 
+class ForksItsRng(Good):
+    """Declares Forkable: its state is its RNG."""
+
+    def snapshot(self):
+        return json.dumps(self.rng.bit_generator.state).encode()
+
+    def restore(self, snapshot):
+        self.rng.bit_generator.state = json.loads(snapshot)
+
+
+class ForksWithoutItsHistory(ForksItsRng):
+    """Declares Forkable but keeps a history (a running mean) its snapshot leaves out."""
+
+    def reset(self, seed, instruction):
+        super().reset(seed, instruction)
+        self.seen = 0.0
+
+    def act(self, obs):
+        self.seen += float(obs.proprio[0])
+        chunk = super().act(obs)
+        return ActionChunk(actions=chunk.actions + self.seen)
+
+
+def test_a_forkable_policy_must_restore_exactly():
+    assert results(ForksItsRng())["check_policy_fork"] == (True, "")
+    ok, msg = results(ForksWithoutItsHistory())["check_policy_fork"]
+    assert not ok and msg.startswith("reset(seed=7), restore(snapshot()) and the same "
+                                     "observations gave other chunks: the snapshot misses part "
+                                     "of the policy's state (its RNG, its history)")
+
+
 def test_spec_problems_stop_early():
     res = check.check_policy(DuplicateCameras())
     assert [(r.name, r.ok) for r in res] == [("check_policy_spec", False)]

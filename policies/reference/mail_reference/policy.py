@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import numpy as np
@@ -125,6 +126,23 @@ class ReferencePolicy:
     def reset(self, seed: int, instruction: str) -> None:
         self._seed = int(seed)
         self._words = instruction_tokens(instruction, self.model.cfg.vocab, MAX_WORDS)
+
+    # Forkable: the chunk head is deterministic and keeps no history, so the episode's seed
+    # and instruction tokens are its whole state.
+    def snapshot(self) -> bytes:
+        return json.dumps({"seed": self._seed, "words": self._words.tolist()}).encode()
+
+    def restore(self, snapshot: bytes) -> None:
+        try:
+            d = json.loads(snapshot)
+            seed, words = int(d["seed"]), np.asarray(d["words"], np.int64)
+        except (ValueError, KeyError, TypeError) as e:
+            raise ValueError(f"reference policy: not a snapshot of this policy "
+                             f"({type(e).__name__}: {e})") from None
+        if words.shape != self._words.shape:
+            raise ValueError(f"reference policy: snapshot holds {words.shape[0]} instruction "
+                             f"tokens, this policy uses {self._words.shape[0]}")
+        self._seed, self._words = seed, words
 
     def act(self, observation: Observation) -> ActionChunk:
         mc = self.model.cfg

@@ -20,6 +20,7 @@ the last real frame of each lost camera, shifted by the executed motion for the 
 from __future__ import annotations
 
 import hashlib
+import json
 import pickle
 import sys
 import time
@@ -259,6 +260,16 @@ class ToyServo:
     def reset(self, seed: int, instruction: str) -> None:
         self.rng = np.random.default_rng(seed)
         self.memory = None
+
+    # Forkable: its RNG and its history (the last cube estimate).
+    def snapshot(self) -> bytes:
+        memory = None if self.memory is None else self.memory.tolist()
+        return json.dumps({"rng": self.rng.bit_generator.state, "memory": memory}).encode()
+
+    def restore(self, snapshot: bytes) -> None:
+        d = json.loads(snapshot)
+        self.rng.bit_generator.state = d["rng"]
+        self.memory = None if d["memory"] is None else np.array(d["memory"])
 
     def target(self, obs) -> np.ndarray | None:
         est, _ = _estimate(obs, self.memory)
