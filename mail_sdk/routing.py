@@ -131,9 +131,10 @@ class Router:
         self.keeps_history = bool(self.routes or self.all_vision)
         self.reset()
 
-    def reset(self) -> None:
-        """Start an episode: every route state back to c = 1, history cleared."""
-        self.history: list[Observation] = []
+    def reset(self, history: Sequence[Observation] = ()) -> None:
+        """Start an episode: every route state back to c = 1, history cleared — or, for a
+        rollout forked before any loss, the observations delivered before the fork."""
+        self.history: list[Observation] = list(history) if self.keeps_history else []
         self._segments: dict[Role, _Segment] = {}
         self.states: dict[Role, RouteState] = {}
 

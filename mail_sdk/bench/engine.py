@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, InstanceOf
 
 from ..arms import Arm, ArmsError, Deadlines, PluginRef, RouteSpec, plugin_refs
 from ..errors import MailError
@@ -43,6 +43,7 @@ from ..types import (ActionChunk, CameraSpec, Condition, Frame, FrozenModel, Obs
                      Provenance, Role)
 from .cameras import camera_view
 from .faults import Delivery, capture_steps, query_plan
+from .forks import Fork, ForkPoint, Prefix, cannot_fork
 
 __all__ = ["RolloutJob", "RolloutResult", "Trace", "Worker", "Watch", "run_rollout",
            "policy_seed", "digest", "EngineError", "RolloutError", "DeadlineExceeded"]
@@ -181,6 +182,9 @@ class RolloutJob(FrozenModel):
         fault: auxiliary schedule text; empty for the healthy rollout and the nine cells.
         seed: the policy seed (``policy_seed``).
         t_healthy: completion step of the healthy rollout; needed for onset fractions.
+        keep_forks: (healthy rollout) keep what its fault rollouts need to fork from it.
+        fork: (fault rollout) start from this point of the healthy rollout instead of
+            replaying its prefix from step 0 (``forks.fork_at``).
     """
 
     arm: Arm
@@ -192,6 +196,8 @@ class RolloutJob(FrozenModel):
     fault: str = ""
     seed: int
     t_healthy: int | None = Field(None, ge=1)
+    keep_forks: bool = False
+    fork: InstanceOf[Fork] | None = Field(None, repr=False)
 
     @property
     def schedule(self) -> FaultSchedule | None:
@@ -236,13 +242,15 @@ class Trace:
 
 @dataclass
 class RolloutResult:
-    """A finished rollout: its record, the executed actions, per-query records, the trace."""
+    """A finished rollout: its record, the executed actions, per-query records, the trace,
+    and (a healthy rollout asked to ``keep_forks``) what its fault rollouts fork from."""
 
     record: RolloutRecord
     fault: str
     actions: np.ndarray
     queries: list[dict]
     trace: Trace
+    prefix: Prefix | None = None
 
 
 def _policy_cameras(policy_cams: tuple[CameraSpec, ...], env: EnvSpec) -> tuple[CameraSpec, ...]:
@@ -312,8 +320,12 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
                     captures.setdefault(s, []).append(c)
     record_steps = t_max if first_fault is None else first_fault  # digests up to this step
     privileged = isinstance(policy, Privileged)
+    fork = job.fork
+    prefix = Prefix(refused=cannot_fork(env, policy, job.arm.policy.name)) \
+        if job.keep_forks and schedule is None else None
+    keeping = prefix is not None and not prefix.refused
 
-    timings = {"policy_s": 0.0, "render_s": 0.0, "step_s": 0.0, "reset_s": 0.0}
+    timings = {"policy_s": 0.0, "render_s": 0.0, "step_s": 0.0, "reset_s": 0.0, "fork_s": 0.0}
     trace = Trace()
     actions: list[np.ndarray] = []
     queries: list[dict] = []
@@ -366,18 +378,38 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
         policy.bind(env)
     at[0] = "policy.reset"
     policy.reset(job.seed, instruction)
-    router.reset()
-    trace.step_state.append(initial)
+    router.reset(fork.history if fork else ())
 
     t, q = 0, 0
     queue = np.zeros((0, espec.action_dim))
     qi = 0
     executed: list[np.ndarray] = []
+    answered = -1  # the step whose query a fork has answered already
+    if fork is not None:  # start where the healthy rollout stood (forks.py)
+        at[0] = f"restoring the fork at step {fork.step}"
+        f0 = time.perf_counter()
+        env.restore(fork.env)
+        policy.restore(fork.policy)
+        timings["fork_s"] += time.perf_counter() - f0
+        t, q = fork.step, fork.query
+        actions, queries = list(fork.actions), list(fork.queries)
+        trace = Trace(**{k: list(v) for k, v in fork.trace.to_json().items()})
+        last = {n: f.pixels for n, f in fork.history[-1].frames.items() if f.pixels is not None}
+        executed = actions[fork.trace.query_steps[-1]:]  # since the last query
+        if fork.chunk is not None:
+            queue, answered = fork.chunk, t
+    trace.step_state.append(env.state_digest() if fork else initial)  # restored: audited
+    if keeping:
+        prefix.policy, prefix.history = policy.snapshot(), router.keeps_history
     success = False
     while t < t_max:
-        if t in plan_set:
+        if t in plan_set and t != answered:
             # -- deliver: decide per camera, render only the fresh (or stale-captured) ones --
             at[0] = f"query {q} (step {t})"
+            if keeping:
+                f0 = time.perf_counter()
+                here = env.snapshot()  # before rendering (which changes nothing)
+                timings["fork_s"] += time.perf_counter() - f0
             kinds = {}
             for c in cams:
                 kinds[c.name] = (resolved.delivery(c.role, t) if resolved
@@ -430,6 +462,10 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
                                   f"the policy declares (horizon, action_dim) = "
                                   f"{(h, espec.action_dim)}")
             queue, qi, executed = chunk.actions[:n_exec], 0, []
+            if keeping:
+                f0 = time.perf_counter()
+                prefix.points.append(ForkPoint(t, here, policy.snapshot(), queue, obs))
+                timings["fork_s"] += time.perf_counter() - f0
             trace.query_steps.append(t)
             trace.state.append(state)
             trace.proprio.append(digest(proprio))
@@ -479,6 +515,9 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
         stats["routes"] = route_stats
     if job.fault:
         stats["fault"] = job.fault
+    if fork is not None:  # counts above are the episode's; these came with the fork
+        stats["renders"] += fork.renders
+        stats["fork"] = {"step": fork.step, "queries": fork.query, "renders": fork.renders}
     record = RolloutRecord(
         arm=job.arm.name, task=job.task.name, scene=job.scene.index, condition=job.condition,
         onset=job.onset, seed=job.seed, status="ok", success=success, steps=t,
@@ -487,7 +526,7 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
         t_f=t_f, wall_s=round(wall, 6), privileged=privileged, weights=pspec.weights,
         stats=stats)
     acts = np.stack(actions) if actions else np.zeros((0, espec.action_dim))
-    return RolloutResult(record, job.fault, acts, queries, trace)
+    return RolloutResult(record, job.fault, acts, queries, trace, prefix)
 
 
 def _route_stats(stats: dict, rrecs: dict[Role, RouteRecord], q: int, t: int) -> None:

@@ -4,7 +4,10 @@ For each (arm, task, scene): a healthy rollout with the policy seed s; success g
 T_healthy, failure excludes the scene from that arm's cells. Then, from the same frozen
 state and with the same seed, one fault rollout per cell — W/T/B × f ∈ {0.30, 0.45, 0.60},
 onset T_f = min(T_max − 1, ⌊f·T_healthy + 0.5⌋) (eq. 1) — and any auxiliary schedules.
-Every fault rollout's pre-onset prefix is audited against the healthy one.
+Every fault rollout's pre-onset prefix is audited against the healthy one. A fault rollout
+starts from its healthy rollout's state at T_f (a prefix fork, ``forks.py``) instead of
+replaying the prefix, except a drawn fraction (``audit_replay``) replayed from step 0 for the
+audit, and those that cannot fork (the reason is in each record and in the run's summary).
 
 An auxiliary schedule with an absolute onset (``@s40``) needs no T_healthy and also runs on
 scenes whose healthy rollout failed. **Smoke mode** (``smoke_t_healthy``, ``mail run
@@ -34,11 +37,12 @@ from pydantic import Field, field_validator
 
 from ..arms import Arm
 from ..errors import MailError
-from ..schedules import FaultSchedule
+from ..schedules import FaultKind, FaultSchedule
 from ..types import CELLS, Cell, Condition, FrozenModel
 from .audit import audit_prefix
 from .engine import RolloutJob, RolloutResult, Trace, Worker, policy_seed
 from .execution import Executor, make_executor
+from .forks import AUDIT, AUDIT_REPLAY, RESUMED, STALE, audited, fork_at
 from .store import ResultsStore
 
 __all__ = ["BenchConfig", "RunSummary", "run_bench", "plan_units", "BenchError", "SMOKE",
@@ -83,6 +87,9 @@ class BenchConfig(FrozenModel):
             rollouts anyway, onsets from this assumed completion step (flagged, never scored).
         env_python: run the suite's simulator in a child process started with this interpreter
             (``mail_sdk.remote_env``; overrides the one the suite declares).
+        audit_replay: fraction of the fault rollouts replayed from step 0 and audited against
+            the healthy prefix (drawn by rollout key); the others fork from the healthy
+            rollout's state at T_f. 1 replays every one (no forks).
     """
 
     suite: str = "embedded"
@@ -97,6 +104,7 @@ class BenchConfig(FrozenModel):
     retry_errored: bool = False
     smoke_t_healthy: int | None = Field(None, ge=1)
     env_python: str | None = None
+    audit_replay: float = Field(AUDIT_REPLAY, ge=0.0, le=1.0)
 
     @field_validator("cells")
     @classmethod
@@ -160,6 +168,12 @@ class RunSummary:
                 lines.append(f"  {d['unsolved']} scene(s) without a healthy success have no cell "
                              "rollouts (eq. 2 conditions on healthy success, §3.2); "
                              "--smoke-t-healthy N runs them as a smoke test, never scored")
+            fk = d.get("forks")
+            if fk:
+                why = "; ".join(f"{n} {k}" for k, n in fk["replayed"].items())
+                lines.append(f"  forks: {fk['forked']} fault rollout(s) started from the healthy "
+                             f"prefix at T_f, {sum(fk['replayed'].values())} replayed from step 0"
+                             + (f" ({why})" if why else ""))
             if d.get("smoke"):
                 lines.append(f"  SMOKE TEST (failed healthy scenes, assumed T_healthy = "
                              f"{self.smoke_t_healthy}; not scored):")
@@ -194,6 +208,7 @@ class _Unit:
     healthy: tuple | None = None  # (record, actions, Trace) once known
     pending: int = 0
     smoke: int | None = None  # assumed T_healthy: the healthy rollout failed, smoke mode is on
+    replay: dict = field(default_factory=dict)  # fault job key → why it replays from step 0
 
 
 def _git_revision() -> str | None:
@@ -298,8 +313,27 @@ def _done_key(u: _Unit, job: RolloutJob) -> tuple:
     return job.key._replace(fault=_store_fault(u, job))
 
 
-def _healthy_job(u: _Unit, suite: str) -> RolloutJob:
-    return RolloutJob(arm=u.arm, suite=suite, task=u.task, scene=u.scene, seed=u.seed)
+def _healthy_job(u: _Unit, suite: str, keep_forks: bool = False) -> RolloutJob:
+    return RolloutJob(arm=u.arm, suite=suite, task=u.task, scene=u.scene, seed=u.seed,
+                      keep_forks=keep_forks)
+
+
+def _forked(u: _Unit, job: RolloutJob, healthy: RolloutResult | None,
+            config: BenchConfig) -> RolloutJob:
+    """``job`` starting from its healthy rollout's state at T_f; or ``job`` itself, a replay
+    from step 0, with the reason in ``u.replay`` (``healthy`` None: a resumed run)."""
+    t_f = job.schedule.resolve(job.t_healthy, job.task.horizon, job.seed).first_step
+    if t_f < 1:
+        return job  # no prefix to skip
+    prefix = healthy.prefix if healthy is not None else None
+    why = (AUDIT if audited(str(_done_key(u, job)), config.audit_replay) else
+           RESUMED if prefix is None else
+           prefix.refused or
+           (STALE if any(op.kind is FaultKind.STALE for op in job.schedule.ops) else ""))
+    if why:
+        u.replay[job.key] = why
+        return job
+    return job.model_copy(update={"fork": fork_at(healthy, t_f)})
 
 
 class _Progress:
@@ -408,7 +442,7 @@ def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
         status = done.get(_healthy_job(u, config.suite).key)
         per = n_faults + len(u.arm.faults)
         if status is None or (status == "errored" and config.retry_errored):
-            ready.append(_healthy_job(u, config.suite))
+            ready.append(_healthy_job(u, config.suite, keep_forks=config.audit_replay < 1))
             expected += 1 + per
             continue
         h = store.healthy(u.arm.name, u.task.name, u.scene.index, u.seed)
@@ -419,7 +453,7 @@ def run_bench(arms: Sequence[Arm], store: ResultsStore, config: BenchConfig, *,
         for job in _fault_jobs(u, config, config.suite):
             st = done.get(_done_key(u, job))
             if st is None or (st == "errored" and config.retry_errored):
-                ready.append(job)
+                ready.append(_forked(u, job, None, config))
                 u.pending += 1
                 expected += 1
         if not u.pending:
@@ -482,7 +516,7 @@ def _finish(store: ResultsStore, run_id: int, u: _Unit, job: RolloutJob, res: Ro
         jobs = []
         if rec.status == "ok":
             u.healthy = (rec, res.actions, res.trace)
-            jobs = _fault_jobs(u, config, config.suite)
+            jobs = [_forked(u, j, res, config) for j in _fault_jobs(u, config, config.suite)]
             u.pending = len(jobs)
             ready.extendleft(reversed(jobs))  # finish scenes first: frees their traces
         if not jobs:
@@ -500,6 +534,9 @@ def _finish(store: ResultsStore, run_id: int, u: _Unit, job: RolloutJob, res: Ro
     if fault != res.fault:  # a smoke rollout: flagged in the key and in its statistics
         rec = rec.model_copy(update={"stats": {**rec.stats, "fault": fault,
                                                "smoke_t_healthy": u.smoke}})
+    why = u.replay.pop(job.key, None)
+    if why and job.fork is None:
+        rec = rec.model_copy(update={"stats": {**rec.stats, "fork": {"replay": why}}})
     store.write(rec, fault=fault, actions=res.actions, queries=res.queries,
                 trace=res.trace.to_json(), run_id=run_id, replace_errored=retry)
     bar.update("smoke" if fault != res.fault else _label(job),
@@ -541,6 +578,7 @@ def _summarize(store: ResultsStore, arms: Sequence[Arm], config: BenchConfig,
             c["success"] += int(r.status == "ok" and r.success)
             c["errored"] += int(r.status == "errored")
             c["audit_failed"] += int(r.status == "audit_failed")
+            _count_fork(d, r)
         _collect_problems(summary, r, label)
     for arm in arms:  # say why fault rollouts did not run, never just "0 rollouts run"
         d = summary.arms[arm.name]
@@ -563,10 +601,22 @@ def _summarize(store: ResultsStore, arms: Sequence[Arm], config: BenchConfig,
         c["success"] += int(r.status == "ok" and r.success)
         c["errored"] += int(r.status == "errored")
         c["audit_failed"] += int(r.status == "audit_failed")
+        _count_fork(summary.arms[r.arm], r)
         _collect_problems(summary, r, f"{r.arm}/{r.task}/{r.scene}/{f}")
     order = {c.name: i for i, c in enumerate(CELLS)}  # smoke cells in the paper's column order
     for d in summary.arms.values():
         d["smoke"] = dict(sorted(d["smoke"].items(), key=lambda kv: order.get(kv[0], 99)))
+
+
+def _count_fork(d: dict, r) -> None:
+    """Count a fault rollout as forked or replayed (and why) in its arm's summary."""
+    f = r.stats.get("fork")
+    if f:
+        c = d.setdefault("forks", {"forked": 0, "replayed": {}})
+        if "replay" in f:
+            c["replayed"][f["replay"]] = c["replayed"].get(f["replay"], 0) + 1
+        else:
+            c["forked"] += 1
 
 
 def _collect_problems(summary: RunSummary, r, label: str) -> None:

@@ -16,6 +16,8 @@ from pathlib import Path
 
 
 def add_parser(sub) -> None:
+    from ..bench.forks import AUDIT_REPLAY
+
     p = sub.add_parser("run", help="run or resume MAIL-Bench for the arms in a file",
                        description=__doc__.split("\n\n", 1)[1] if __doc__ else None)
     p.add_argument("arms_file", metavar="ARMS_FILE", help="YAML arms file (see mail_sdk.arms)")
@@ -44,6 +46,10 @@ def add_parser(sub) -> None:
                    help="run the suite's simulator in a child process started with this "
                         "interpreter, e.g. .venv-robosuite/bin/python (default: the one the "
                         "suite declares, else this process)")
+    p.add_argument("--audit-replay", type=float, default=AUDIT_REPLAY, metavar="F",
+                   help="fraction of the fault rollouts replayed from step 0 and audited against "
+                        "the healthy prefix; the others start from the healthy rollout's state "
+                        "at T_f (prefix forks). 1 replays every one (default: %(default)s)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
@@ -115,7 +121,7 @@ def _run(args) -> int:
             tasks=tuple(t.strip() for t in args.tasks.split(",")) if args.tasks else None,
             seed=args.seed, backend=args.backend, workers=args.workers, address=args.address,
             retry_errored=args.retry_errored, smoke_t_healthy=args.smoke_t_healthy,
-            env_python=args.env_python)
+            env_python=args.env_python, audit_replay=args.audit_replay)
         store_path = Path(args.store or f"runs/{Path(args.arms_file).stem}-{args.suite}.sqlite")
         from ..logs import route_library_logs  # simulator warnings: beside the store
 

@@ -86,7 +86,8 @@ def test_divergence_is_recorded_reported_excluded_and_sets_exit_status(toy, kit,
     toy.register(Plugin, name="audit-test")
     with ResultsStore(tmp_path / "d.sqlite") as store:
         s = run_bench([kit.arm("careless", "unseeded")], store,
-                      BenchConfig(suite="toy", tasks=("reach",), scenes=4, workers=0),
+                      BenchConfig(suite="toy", tasks=("reach",), scenes=4, workers=0,
+                                  audit_replay=1.0),  # every fault rollout replayed
                       manager=toy)
         faults = [r for r in store.rollouts() if r.cell is not None]
     assert faults
@@ -112,6 +113,7 @@ def test_cli_exit_status_says_divergence(toy, tmp_path, capsys):
     arms = tmp_path / "arms.yaml"
     arms.write_text("arms:\n  - name: careless\n    policy: {name: unseeded}\n")
     code = main(["run", str(arms), "--suite", "toy", "--tasks", "reach", "--scenes", "3",
-                 "--workers", "0", "--store", str(tmp_path / "s.sqlite"), "--cells", "W60,B60"])
+                 "--workers", "0", "--store", str(tmp_path / "s.sqlite"), "--cells", "W60,B60",
+                 "--audit-replay", "1"])
     out = capsys.readouterr().out
     assert code == 3 and "PRE-ONSET DIVERGENCE" in out
