@@ -28,6 +28,7 @@ from mail_sdk.arms import load_arms
 from mail_sdk.bench.execution import make_executor
 from mail_sdk.bench.protocol import BenchConfig, run_bench
 from mail_sdk.bench.store import ResultsStore
+from mail_sdk.logs import route_library_logs
 from mail_sdk.plugins import get_manager
 
 ARMS = Path(__file__).resolve().parents[1] / "examples" / "arms" / "embedded.yaml"
@@ -82,10 +83,10 @@ def main() -> None:
     arms = load_arms(args.arms)
     tasks = None if args.tasks == "all" else tuple(args.tasks.split(","))
     m = get_manager()
-    ex = make_executor("local", args.workers, manager=m)
     runs: dict[str, tuple[dict, dict, float]] = {}
-    try:
-        with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as d, route_library_logs(Path(d) / "library.log"):
+        ex = make_executor("local", args.workers, manager=m)  # simulator warnings: to the log
+        try:
             cfg = dict(suite="embedded", tasks=tasks, scenes=args.scenes, workers=args.workers)
             with ResultsStore(Path(d) / "warm.sqlite") as st:  # env, GL and plugins in workers
                 run_bench(arms, st, BenchConfig(cells=(), **cfg), manager=m, executor=ex)
@@ -100,8 +101,8 @@ def main() -> None:
                     runs[label] = (*collect(st), wall)
                     forks = {a: v.get("forks") for a, v in s.arms.items()}
                     print(f"{label}: {s.ran} rollouts in {wall:.1f} s; forks per arm: {forks}")
-    finally:
-        ex.shutdown()
+        finally:
+            ex.shutdown()
 
     (rw, rs, rwall), (fw, fs, fwall) = runs["replay"], runs["forks"]
     print(f"\n{'arm':<24}{'steps replay→forks':>24}{'renders':>18}{'queries':>16}"

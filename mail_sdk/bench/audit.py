@@ -3,6 +3,10 @@ until its first fault step T_f — same executed actions, same proprioception, s
 state at every query, same state at T_f. A divergence means the two rollouts differ by more
 than the camera intervention; it is recorded with the first diverging step and the rollout
 is excluded from the scores (status ``audit_failed``), never silently averaged in.
+
+A fault rollout forked from the healthy rollout (``forks.py``) inherits the prefix before its
+fork point, so its audit covers the state it restored and every step it replayed up to T_f;
+a drawn fraction of fault rollouts is replayed from step 0 and audited over the whole prefix.
 """
 
 from __future__ import annotations

@@ -8,7 +8,9 @@ rendered, so its pixels cannot reach the policy or any predictor (leakage guard)
 delivered observation goes through the Router (eq. 5, eq. 9) before the policy sees it.
 
 Everything a rollout needs travels in a ``RolloutJob`` (pure data), so the same job gives
-the same result in this process, in a pool worker or on a Ray actor.
+the same result in this process, in a pool worker or on a Ray actor. A healthy rollout can keep
+a snapshot at each query, and a fault rollout start from one (``forks.py``): the same result as
+a replay from step 0, without simulating the prefix again.
 
 Every plugin call (env, policy, predictor, gate) runs under its arm's deadline
 (``Arm.deadlines``, through ``Watch``): a call that hangs errors its rollout, naming the
