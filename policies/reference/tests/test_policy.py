@@ -129,3 +129,17 @@ def test_downsample_is_block_mean_and_tokens_are_stable():
         downsample(np.zeros((100, 100, 3), np.uint8), 64)
     t = instruction_tokens("Lift the cube", 512)
     assert np.array_equal(t, instruction_tokens("lift THE cube!", 512)) and (t[3:] == -1).all()
+
+
+def test_fork_restores_the_episode_and_refuses_foreign_bytes(policy):
+    # Forkable (mail_sdk.bench.forks): seed and instruction tokens are the episode's state.
+    rng = np.random.default_rng(4)
+    obs = _obs(policy, rng)
+    blob = policy.snapshot()
+    want = policy.act(obs).actions
+    policy.reset(99, "open the door")
+    other = policy.act(obs).actions
+    policy.restore(blob)
+    assert np.array_equal(policy.act(obs).actions, want) and not np.array_equal(other, want)
+    with pytest.raises(ValueError, match="reference policy: not a snapshot of this policy"):
+        policy.restore(b"\x00garbage")
