@@ -93,7 +93,10 @@ def test_gpu_hosts_on_a_two_node_cluster(cluster, manager, store_contents, tmp_p
     assert host["instances"] == 4 and host["shared"] == 2
     # the driver's MAIL_TAP reached workers on both nodes (forwarded, not inherited)
     rows = [json.loads(line) for line in tap.read_text().splitlines()]
-    assert len(rows) == sum(json.loads(r[-1])["queries"] for r in one if r[7] == "ok")
+    with ResultsStore(tmp_path / "ray.sqlite", readonly=True) as st:  # a fork skips the
+        asked = sum(r.stats["queries"] - r.stats.get("fork", {}).get("queries", 0)  # prefix's
+                    for r in st.rollouts())  # queries: the policy was not asked those again
+    assert len(rows) == asked and {r["rollout"].split("/")[1] for r in rows} == {"Lift"}
 
 
 def test_placement_is_checked_against_the_cluster(cluster):
