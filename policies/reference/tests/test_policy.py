@@ -159,3 +159,17 @@ def test_act_batch_refuses_an_instance_of_other_weights(manager):
     obs = _obs(a, np.random.default_rng(0))
     with pytest.raises(ValueError, match=r"batch item 1 is a policy with other weights"):
         a.act_batch([(a, obs), (b, obs)])
+
+
+def test_fork_restores_the_episode_and_refuses_foreign_bytes(policy):
+    # Forkable (mail_sdk.bench.forks): seed and instruction tokens are the episode's state.
+    rng = np.random.default_rng(4)
+    obs = _obs(policy, rng)
+    blob = policy.snapshot()
+    want = policy.act(obs).actions
+    policy.reset(99, "open the door")
+    other = policy.act(obs).actions
+    policy.restore(blob)
+    assert np.array_equal(policy.act(obs).actions, want) and not np.array_equal(other, want)
+    with pytest.raises(ValueError, match="reference policy: not a snapshot of this policy"):
+        policy.restore(b"\x00garbage")
