@@ -29,7 +29,8 @@ class FlowRouteConstants(FrozenModel):
     """Optical-flow route (Table 5, top block; Appendix B "Withdrawal").
 
     Admissible ranges A_{r,k} of ρ_q (eq:reliability): ``flow_confidence ≥ min``, accumulated
-    motion ``≤ budget``.
+    motion ``≤ budget`` — the robot's path since the last real frame (q_f − 1, the frame the
+    warp of eq. 6 starts from), integrated at control rate.
     The route is checked only once ``min_tenancy`` control steps have passed since onset and
     has no upper limit on its duration.
     """

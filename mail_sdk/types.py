@@ -211,6 +211,10 @@ class Observation(FrozenModel):
     instruction: str
     step: int = Field(ge=0, description="control step of the query")
     query: int = Field(ge=0, description="query index q")
+    proprio_path: np.ndarray | None = Field(
+        None, description="proprio after each control step since the previous query, "
+                          "(k, proprio_dim), its last row this query's ``proprio``; None where "
+                          "the runtime did not record it")
 
     @field_validator("proprio", mode="before")
     @classmethod
@@ -223,11 +227,27 @@ class Observation(FrozenModel):
             raise ValueError(f"proprio must be finite; non-finite at indices {bad}")
         return _readonly(a)
 
+    @field_validator("proprio_path", mode="before")
+    @classmethod
+    def _proprio_path(cls, v: Any) -> np.ndarray | None:
+        # Motion budgets integrate the path at control rate, not the chord between queries.
+        if v is None:
+            return None
+        a = np.asarray(v, dtype=np.float64)
+        if a.ndim != 2 or a.shape[0] == 0:
+            raise ValueError(f"proprio_path must be (k ≥ 1, proprio_dim), got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("proprio_path must be finite")
+        return _readonly(a)
+
     @model_validator(mode="after")
     def _frames_keyed_by_camera(self) -> "Observation":
         for key, frame in self.frames.items():
             if key != frame.camera:
                 raise ValueError(f"frames[{key!r}] holds a frame of camera {frame.camera!r}")
+        if self.proprio_path is not None and self.proprio_path.shape[1] != self.proprio.shape[0]:
+            raise ValueError(f"proprio_path rows have {self.proprio_path.shape[1]} entries, "
+                             f"proprio has {self.proprio.shape[0]}")
         return self
 
     def availability(self) -> dict[str, bool]:

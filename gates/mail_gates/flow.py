@@ -24,8 +24,9 @@ class FlowGate:
     - ``motion_rotation`` ≤ rotation budget of the role (rad),
 
     with no upper limit on how long the route may stay. The wrist budget bounds end-effector
-    plus base motion, the third-person budget base motion only (Table 5); the flow predictor
-    reports the role's motion under these names. A diagnostic that is missing or not finite
+    plus base motion, the third-person budget base motion only (Table 5), accumulated along the
+    path at control rate since the last real frame (q_f − 1); the flow predictor reports the
+    role's motion under these names. A diagnostic that is missing or not finite
     fails its check. Irreversibility (c_q = c_{q-1} ∧ ρ_q, eq. 9) is the router's, not this
     gate's: ``check`` is a pure function of its inputs.
 

@@ -373,6 +373,7 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
     queue = np.zeros((0, espec.action_dim))
     qi = 0
     executed: list[np.ndarray] = []
+    path: list[np.ndarray] | None = [] if router.keeps_history else None  # motion budgets
     success = False
     while t < t_max:
         if t in plan_set:
@@ -414,7 +415,7 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
             proprio = np.asarray(env.proprio(), dtype=np.float64)
             state = env.state_digest()
             obs = Observation(frames=frames, proprio=proprio, instruction=instruction, step=t,
-                              query=q)
+                              query=q, proprio_path=np.stack(path) if path else None)
             ex = (np.stack(executed) if executed else np.zeros((0, espec.action_dim)))
             at[0] = f"routing at query {q} (step {t})"
             seen, rrecs = router.route(obs, ex)
@@ -430,6 +431,7 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
                                   f"the policy declares (horizon, action_dim) = "
                                   f"{(h, espec.action_dim)}")
             queue, qi, executed = chunk.actions[:n_exec], 0, []
+            path = [] if path is not None else None
             trace.query_steps.append(t)
             trace.state.append(state)
             trace.proprio.append(digest(proprio))
@@ -461,6 +463,8 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
         timings["step_s"] += time.perf_counter() - s0
         actions.append(a)
         executed.append(a)
+        if path is not None:
+            path.append(np.asarray(env.proprio(), dtype=np.float64))
         t += 1
         if t <= record_steps:
             trace.step_state.append(env.state_digest())

@@ -321,6 +321,8 @@ class _StoredRouter:
     (used when they cannot be rebuilt here, e.g. a GPU world model): predicted frames then
     appear as labelled panels, their pixels not regenerated."""
 
+    keeps_history = False  # no predictor runs: the engine records no proprio path for it
+
     def __init__(self, cameras, stored: list[dict]):
         self.cameras = tuple(cameras)
         self._stored = stored

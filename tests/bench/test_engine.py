@@ -277,3 +277,26 @@ def test_a_server_dying_mid_run_errors_its_rollouts_not_the_run(toy, kit, tmp_pa
     assert "ConnectionError" in errored[0].error or "ConnectionRefused" in errored[0].error
     assert s.exit_code == 4 and len(s.errored) == len(errored) and len(recs) == 3
     assert "ERRORED: " in s.format()
+
+
+def test_routed_arms_see_the_proprio_path_at_control_rate(worker, kit):
+    """Motion budgets (Table 5) integrate the robot's path: every observation of an arm with
+    routes carries the proprio after each control step since the previous query."""
+    route = {"predictor": {"name": "toy-hold"}, "gate": {"name": "toy-age"}}
+    plain = healthy(worker, kit, kit.arm("spy", "spy"), scene=3)
+    assert all(obs.proprio_path is None for obs, _ in SPY.log)  # nothing routed: not recorded
+    routed = worker.run(kit.job(kit.arm("spy", "spy", routes={"wrist": route}), "reach", 3,
+                                "W", 0.3, t_healthy=plain.record.steps))
+    assert routed.record.status == "ok", routed.record.error
+    assert SPY.log[0][0].proprio_path is None  # query 0: no step before it
+    for (prev, _), (obs, _) in zip(SPY.log, SPY.log[1:]):
+        path = obs.proprio_path
+        assert path.shape == (obs.step - prev.step, 9)  # one row per executed action
+        assert kit.same(path[-1], obs.proprio)
+        # the toy gripper moves SPEED per unit action, clipped to its box: the path is the
+        # executed actions integrated step by step, not a chord between the two queries
+        pos = prev.proprio[:3]
+        for row, a in zip(path, routed.actions[prev.step:obs.step]):
+            pos = np.clip(pos + 0.01 * np.clip(a[:3], -1, 1), [-0.25, -0.25, 0.0],
+                          [0.25, 0.25, 0.3])
+            assert np.allclose(row[:3], pos)

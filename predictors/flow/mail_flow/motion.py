@@ -1,9 +1,12 @@
-"""Accumulated robot motion since onset, from proprioception only (flow route's motion budget).
+"""Accumulated robot motion since the last real frame, from proprioception only (flow route's
+motion budget).
 
-The flow route's prediction is a warp of an old frame; it stays meaningful only while the
-camera has not moved much since. The motion budget (Table 5) bounds the *accumulated* motion:
-the path length of the end-effector (translation, m) and its accumulated rotation angle (rad),
-plus the base's, summed over consecutive policy queries since onset.
+The flow route's prediction is a warp of the last real frame I_{q_f−1} (eq. 6); it stays
+meaningful only while the camera has not moved much since that frame was taken. The motion
+budget (Table 5) bounds the *accumulated* motion: the path length of the end-effector
+(translation, m) and its accumulated rotation angle (rad), plus the base's, summed over
+consecutive control steps from the step of the last real frame on — along the path at control
+rate (``Observation.proprio_path``), so motion that returns between two queries still counts.
 
 Proprio layout keys (``EnvSpec.proprio_layout``, names configurable):
 
@@ -28,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mail_sdk.protocols import EnvSpec
+from mail_sdk.types import Observation
 
 __all__ = ["MotionKeys", "MotionAccumulator", "quat_angle", "wrap_angle"]
 
@@ -106,6 +110,14 @@ class MotionAccumulator:
                     f"{' or '.join(map(str, _SIZES[role]))} within proprio_dim "
                     f"{self.env.proprio_dim}")
             self._slices[role] = slice(lo, hi)
+
+    def follow(self, obs: Observation) -> None:
+        """Add the motion up to ``obs``: along its control-rate ``proprio_path`` where the
+        runtime recorded one, else the chord from the previous proprio to ``obs.proprio``."""
+        for p in (obs.proprio_path if obs.proprio_path is not None else (obs.proprio,)):
+            self.update(p)
+        if obs.proprio_path is not None:
+            self.update(obs.proprio)  # no motion if the path ends there, as it should
 
     def update(self, proprio: np.ndarray) -> None:
         """Add the motion from the previous proprio vector to ``proprio`` (first call: none)."""

@@ -11,9 +11,10 @@ Its diagnostics z_{q,k} (checked by the flow gate, ``mail_gates.flow``):
 - ``flow_confidence`` = P · D_k · V_k (Appendix B), the minimum over the route's cameras, with
   P the photometric consistency, D_k the accumulated-drift term and V_k the valid-warp fraction
   defined in :class:`FlowPredictor`;
-- ``motion_translation`` (m) / ``motion_rotation`` (rad): accumulated robot motion since onset
-  from proprioception — end-effector + base for a wrist route, base only for a third-person
-  route (:mod:`mail_flow.motion`);
+- ``motion_translation`` (m) / ``motion_rotation`` (rad): accumulated robot motion since the
+  last real frame (the query q_f − 1 whose frame the warp starts from), along the path at
+  control rate, from proprioception — end-effector + base for a wrist route, base only for a
+  third-person route (:mod:`mail_flow.motion`);
 - for the record: ``photometric_consistency``, ``drift``, ``valid_fraction``,
   ``flow_magnitude_px``, ``horizon``, the four motion components, and
   ``flow_confidence/<camera>`` per camera.
@@ -183,12 +184,21 @@ class FlowPredictor:
         # A route serving a wrist camera is bounded by end-effector + base motion.
         self._wrist = any(cam.role is Role.WRIST for cam in lost)
         self._cams = {cam.name: self._start_camera(cam, history) for cam in lost}
+        # The budget counts from the last real frame, the one the warp starts from (I_{q_f−1}
+        # of eq. 6): the step q_f − 1 → q_f is motion the served view has to explain too. With
+        # several cameras, from the oldest of their last frames.
+        since = min(st.last_step for st in self._cams.values())
+        for obs in history:
+            if obs.step == since:
+                self._motion.update(obs.proprio)
+            elif obs.step > since:
+                self._motion.follow(obs)
 
     def predict(self, observation: Observation, executed: np.ndarray) -> Prediction:
         """Warp each lost camera's last frame to query ``observation.query`` (eq. 6)."""
         if self._motion is None:
             raise RuntimeError("flow predictor: predict() called before start()")
-        self._motion.update(observation.proprio)
+        self._motion.follow(observation)
         frames: dict[str, np.ndarray] = {}
         conf: dict[str, FlowConfidence] = {}
         kappa = 0.0

@@ -202,10 +202,10 @@ def test_deterministic():
         assert a.diagnostics == b.diagnostics
 
 
-# -- motion since onset -----------------------------------------------------------------------
+# -- motion since the last real frame ---------------------------------------------------------
 
-def test_motion_accumulates_end_effector_path_since_onset():
-    p = started([scene(0), scene(1)])
+def test_motion_accumulates_end_effector_path_since_the_last_real_frame():
+    p = started([scene(0), scene(1)])   # the last real frame (q_f − 1 = 1) at the origin
     # The eef goes 0.03 m along x and back, turning 0.1 rad per query about z, from onset on.
     path = [(0.0, 0.0), (0.03, 0.1), (0.0, 0.2), (0.03, 0.3)]
     d = [p.predict(obs(2 + i, {}, prop=proprio((x, 0, 0), yaw)), NO_ACTIONS).diagnostics
@@ -214,6 +214,57 @@ def test_motion_accumulates_end_effector_path_since_onset():
     assert d[-1]["motion_translation"] == pytest.approx(0.09)   # path length, not net distance
     assert d[-1]["motion_rotation"] == pytest.approx(0.3)
     assert d[-1]["base_translation"] == 0.0                      # fixed base: absent → 0
+
+
+def test_motion_between_the_last_real_frame_and_onset_counts():
+    """eq. 6 serves Warp(I_{q_f−1}, F, q − q_f + 1): the served view has to explain all the
+    camera motion since I_{q_f−1} was taken, the q_f − 1 → q_f interval included."""
+    p = FlowPredictor()
+    history = [obs(0, {WRIST.name: scene(0)}, prop=proprio((0.00, 0, 0))),
+               obs(1, {WRIST.name: scene(1)}, prop=proprio((0.01, 0, 0), 0.05))]   # q_f − 1
+    p.start([WRIST], history, ENV)
+    d = p.predict(obs(2, {}, prop=proprio((0.05, 0, 0), 0.25)), NO_ACTIONS).diagnostics  # q_f
+    assert d["motion_translation"] == pytest.approx(0.04)   # from q_f − 1, not 0 at q_f
+    assert d["motion_rotation"] == pytest.approx(0.2)
+    # the motion before the last real frame (q = 0 → 1) is not the route's: not counted
+    assert d["eef_translation"] == pytest.approx(0.04)
+
+
+def test_motion_is_the_path_at_control_rate_not_the_chord_between_queries():
+    """Table 5's motion budget bounds the accumulated motion: an arm that goes out and comes
+    back within one query interval has moved, although the two queries see the same pose."""
+    p = started([scene(0), scene(1)])
+    out_and_back = [proprio((x, 0, 0), yaw) for x, yaw in
+                    [(0.01, 0.05), (0.02, 0.1), (0.03, 0.15), (0.04, 0.2),
+                     (0.03, 0.15), (0.02, 0.1), (0.01, 0.05), (0.0, 0.0)]]
+    at_q = obs(2, {}, prop=out_and_back[-1]).model_copy(
+        update={"proprio_path": np.stack(out_and_back)})
+    d = p.predict(at_q, NO_ACTIONS).diagnostics
+    assert d["motion_translation"] == pytest.approx(0.08)   # sampled at queries: 0
+    assert d["motion_rotation"] == pytest.approx(0.4)
+    # a runtime without a recorded path falls back to the chord between queries
+    chord = started([scene(0), scene(1)]).predict(obs(2, {}, prop=out_and_back[-1]),
+                                                  NO_ACTIONS).diagnostics
+    assert chord["motion_translation"] == 0.0
+
+
+def test_path_motion_withdraws_a_route_whose_query_samples_stay_inside_the_budget(manager):
+    """The gate (eq. 8) rejects on the path-length budget although every query is back home."""
+    gate = make_gate("flow")
+    p = make_predictor("flow")
+    p.start([WRIST], [obs(0, {WRIST.name: scene(0)}), obs(1, {WRIST.name: scene(1)})], ENV)
+    # out 5 mm and back twice per query interval: 2 cm of path, every query at the origin
+    wiggle = np.stack([proprio((x, 0, 0)) for x in (0.0025, 0.005, 0.0025, 0.0) * 2])
+    verdicts = []
+    for i in range(12):
+        at_q = obs(2 + i, {}).model_copy(update={"proprio_path": wiggle})
+        pred = p.predict(at_q, NO_ACTIONS)
+        verdicts.append(gate.check(pred.diagnostics, role=Role.WRIST,
+                                   steps_since_onset=8 * i, generations=0))
+    # Tenancy holds through 56 steps (0.16 m spent); the first check, at 64 steps, finds
+    # 0.18 m > 0.15 m.
+    assert [v.accept for v in verdicts] == [True] * 8 + [False] * 4
+    assert verdicts[8].failed == ("motion_translation",)
 
 
 def test_quaternion_order_does_not_change_the_rotation_budget():
