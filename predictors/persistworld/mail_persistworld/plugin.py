@@ -11,3 +11,9 @@ def register_predictors(register):
     register("tiny-world-model", "mail_persistworld.predictor:TinyWorldModelPredictor",
              description="the world-model route on the small CPU world model trained on the "
                          "reference demonstrations (shipped checkpoint, 64² per view)")
+
+
+@hookimpl
+def register_commands(register):
+    register("world-model", "mail_persistworld.cli:add_parser",
+             description="train / evaluate the tiny world model (checkpoint + manifest)")

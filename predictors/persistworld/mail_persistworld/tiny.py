@@ -11,16 +11,21 @@ channels), FiLM-conditioned on the 3 normalised states at its two coarsest scale
 a residual on the newest frame (so an untrained model copies the last frame, the baseline it
 has to beat). See :func:`build_model` for sizes.
 
-Train and evaluate (demonstrations in the reference policy's HDF5 format)::
+Train and evaluate (demonstrations from ``mail record-demos``)::
 
-    python -m mail_persistworld.tiny train --demos DEMOS.hdf5 --out tiny.pt --minutes 15
-    python -m mail_persistworld.tiny eval --demos DEMOS.hdf5 --checkpoint tiny.pt
+    mail world-model train --demos DEMOS.hdf5 --out tiny.pt --steps 3000
+    mail world-model eval --demos DEMOS.hdf5 --checkpoint tiny.pt
 
-The shipped checkpoint lives in ``mail_persistworld/checkpoints/tiny-world-model.pt``.
+Training is bounded by steps, never by wall time, and deterministic on the CPU (fixed seed and
+thread count, ``torch.use_deterministic_algorithms``): the same command on the same
+demonstrations gives the same weights, bit for bit. The shipped checkpoint lives in
+``mail_persistworld/checkpoints/tiny-world-model.pt``; the manifest beside it (``.json``) says
+which command, seed, demonstrations and data made it and the digest of its weights.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from dataclasses import dataclass
@@ -109,6 +114,13 @@ class SampleSet:
 
     def __len__(self) -> int:
         return int(len(self.index))
+
+    def digest(self) -> str:
+        """sha256 of the training samples (frames, sample index, states): the data digest."""
+        h = hashlib.sha256()
+        for a in (*self.frames, self.index, self.states):
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()
 
     def batch(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(inputs (B, 2, V, S, S, 3), states (B, 3, 7), targets (B, V, S, S, 3))."""
@@ -236,7 +248,7 @@ def psnr(a: np.ndarray, b: np.ndarray) -> float:
 # -- training and evaluation ----------------------------------------------------------------------
 
 class TinyTrainConfig(BaseModel):
-    """Training of the tiny world model (defaults fit ≤ 20 min on 2 CPU cores)."""
+    """Training of the tiny world model (the defaults took 13 min on 1 shared CPU core)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -245,8 +257,7 @@ class TinyTrainConfig(BaseModel):
                           "cameras in file order, then the wrist")
     wrist: tuple[str, ...] = ("robot0_eye_in_hand",)
     width: int = Field(24, ge=4)
-    minutes: float = Field(15.0, gt=0, description="wall-clock budget")
-    max_steps: int = Field(20_000, gt=0)
+    steps: int = Field(3000, gt=0, description="optimizer steps: the only bound on training")
     batch_size: int = Field(32, gt=0)
     lr: float = Field(2e-3, gt=0)
     motion_weight: float = Field(10.0, ge=0, description="extra L1 weight per unit of change")
@@ -284,9 +295,11 @@ def train(episodes: Sequence[Episode], cfg: TinyTrainConfig, out: str | Path,
         groups: a label per episode (its task) to stratify the held-out split by.
     """
     import torch
+    from mail_reference.model import weights_digest   # one weights digest for every checkpoint
 
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
+    torch.use_deterministic_algorithms(True)   # same command, same weights (bit for bit)
     groups = list(groups) if groups is not None else ["all"] * len(episodes)
     tr_idx, ho_idx = split_episodes(groups, cfg.held_out, cfg.seed)
     data = make_samples([episodes[i] for i in tr_idx], cfg.views, layout, stride=cfg.stride,
@@ -304,12 +317,12 @@ def train(episodes: Sequence[Episode], cfg: TinyTrainConfig, out: str | Path,
                                                                           cfg.wrist)
     view_w = torch.tensor([cfg.wrist_weight if v in cfg.wrist else 1.0 for v in views0]
                           ).reshape(1, -1, 1, 1, 1)
-    t0, step, budget = time.perf_counter(), 0, cfg.minutes * 60.0
+    t0 = time.perf_counter()
     log(f"tiny world model: {len(tr_idx)} train / {len(ho_idx)} held-out episodes, "
         f"{len(data)} samples, {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M params")
     model.train()
     losses = []
-    while step < cfg.max_steps and time.perf_counter() - t0 < budget:
+    for step in range(cfg.steps):
         rows = rng.integers(0, len(data), cfg.batch_size)
         x, _, y = data.batch(rows)
         # View dropout: the policy may use only some cameras (the benchmark renders only
@@ -318,9 +331,8 @@ def train(episodes: Sequence[Episode], cfg: TinyTrainConfig, out: str | Path,
         avail[~avail.any(1), 0] = True
         x[np.repeat(~avail[:, None, :], 2, axis=1)] = 0   # (B, 2, V) mask: both times
         y[~avail] = 0
-        frac = min(1.0, max(step / cfg.max_steps, (time.perf_counter() - t0) / budget))
-        for g in opt.param_groups:   # cosine decay over whichever budget runs out first
-            g["lr"] = cfg.lr * 0.5 * (1 + math.cos(math.pi * frac))
+        for g in opt.param_groups:   # cosine decay over the steps
+            g["lr"] = cfg.lr * 0.5 * (1 + math.cos(math.pi * step / cfg.steps))
         cur, target = _to_tensor(x[:, 1]), _to_tensor(y)
         av = torch.from_numpy(avail.astype(np.float32))
         pred = model(_to_tensor(x), torch.from_numpy(sn[rows]), av)
@@ -334,9 +346,8 @@ def train(episodes: Sequence[Episode], cfg: TinyTrainConfig, out: str | Path,
         loss.backward()
         opt.step()
         losses.append(loss.item())
-        step += 1
-        if step % 200 == 0:
-            log(f"  step {step:6d}  L1 {np.mean(losses[-200:]):.4f}  "
+        if (step + 1) % 200 == 0:
+            log(f"  step {step + 1:6d}  L1 {np.mean(losses[-200:]):.4f}  "
                 f"{time.perf_counter() - t0:6.0f} s")
     seconds = time.perf_counter() - t0
     views = views0
@@ -344,15 +355,17 @@ def train(episodes: Sequence[Episode], cfg: TinyTrainConfig, out: str | Path,
     ckpt = {"state_dict": model.state_dict(), "views": views, "wrist_slots": wrist_slots,
             "width": cfg.width, "size": SIZE, "interval": INTERVAL,
             "control_hz": cfg.control_hz, "state_01": low.tolist(), "state_99": high.tolist(),
-            "layout": layout.__dict__, "train": cfg.model_dump(), "steps": step,
-            "seconds": seconds, "train_episodes": tr_idx, "held_out_episodes": ho_idx}
+            "layout": layout.__dict__, "train": cfg.model_dump(), "steps": cfg.steps,
+            "seconds": seconds, "train_episodes": tr_idx, "held_out_episodes": ho_idx,
+            "data_digest": data.digest(), "weights_digest": weights_digest(model),
+            "final_l1": float(np.mean(losses[-200:]))}
     ckpt["metrics"] = evaluate_patterns(
         model, [episodes[i] for i in ho_idx], cfg.views, low, high, layout,
         cfg.wrist) if ho_idx else {}
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     torch.save(ckpt, out)
-    log(f"saved {out} ({out.stat().st_size / 1e6:.2f} MB) after {step} steps, {seconds:.0f} s; "
+    log(f"saved {out} ({out.stat().st_size / 1e6:.2f} MB) after {cfg.steps} steps, {seconds:.0f} s; "
         f"held-out: {ckpt['metrics']}")
     return ckpt
 
@@ -500,7 +513,7 @@ class TinyWorldModelBackend:
         if not path.is_file():
             raise BackendUnavailable(
                 f"tiny world model: no checkpoint at {str(path)!r}; train one with "
-                "`python -m mail_persistworld.tiny train --demos DEMOS.hdf5 --out PATH` and pass "
+                "`mail world-model train --demos DEMOS.hdf5 --out PATH` and pass "
                 "backend_config.checkpoint")
         import torch
 
@@ -547,47 +560,3 @@ def from_demos(path: str | Path, tasks: Sequence[str] | None = None
     demos = load_demos(path, tasks=tasks)
     return ([Episode(images=dict(d.images), proprio=np.asarray(d.proprio),
                      actions=np.asarray(d.actions)) for d in demos], [d.task for d in demos])
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    import argparse
-    import json
-
-    ap = argparse.ArgumentParser(prog="python -m mail_persistworld.tiny",
-                                 description="train / evaluate the tiny world model")
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    t = sub.add_parser("train", help="train on demonstrations, report held-out PSNR")
-    t.add_argument("--demos", required=True, help="HDF5 written by `mail record-demos`")
-    t.add_argument("--out", default=str(SHIPPED_CHECKPOINT))
-    t.add_argument("--tasks", nargs="*", default=None)
-    t.add_argument("--minutes", type=float, default=15.0)
-    t.add_argument("--max-steps", type=int, default=20_000)
-    t.add_argument("--threads", type=int, default=2)
-    t.add_argument("--seed", type=int, default=0)
-    e = sub.add_parser("eval", help="held-out PSNR of a checkpoint")
-    e.add_argument("--demos", required=True)
-    e.add_argument("--checkpoint", default=str(SHIPPED_CHECKPOINT))
-    e.add_argument("--all", action="store_true",
-                   help="every episode of the file, not only the checkpoint's held-out split")
-    e.add_argument("--threads", type=int, default=1, help="torch threads (timing)")
-    args = ap.parse_args(argv)
-    if args.cmd == "train":
-        episodes, groups = from_demos(args.demos, args.tasks)
-        cfg = TinyTrainConfig(minutes=args.minutes, max_steps=args.max_steps,
-                              threads=args.threads, seed=args.seed)
-        ckpt = train(episodes, cfg, args.out, groups=groups)
-        print(json.dumps(ckpt["metrics"], indent=2))
-        return 0
-    import torch
-
-    torch.set_num_threads(args.threads)
-    episodes, _ = from_demos(args.demos)
-    _, ckpt = load_checkpoint(args.checkpoint)
-    if not args.all:
-        episodes = [episodes[i] for i in ckpt["held_out_episodes"] if i < len(episodes)]
-    print(json.dumps(evaluate(episodes, args.checkpoint), indent=2))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

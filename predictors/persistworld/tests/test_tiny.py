@@ -1,7 +1,7 @@
 """The tiny world model's machinery (3b): samples as served, copy-last initialisation, the
 backend contract through the adapter. Fixture episodes are synthetic (textures that move with
 the integrated end-effector position), for speed; its quality is measured on the reference
-demonstrations by ``python -m mail_persistworld.tiny eval`` (see the package docs), not here.
+demonstrations by ``mail world-model eval`` (see the package docs), not here.
 """
 
 from __future__ import annotations
@@ -74,8 +74,8 @@ def test_untrained_model_is_copy_last_frame():
 def test_trained_checkpoint_is_small_and_serves_through_the_adapter(tmp_path):
     eps = [synthetic_episode(i) for i in range(4)]
     out = tmp_path / "tiny.pt"
-    ckpt = train(eps, TinyTrainConfig(views=VIEWS, max_steps=3, batch_size=4, minutes=1.0,
-                                      held_out=0.25), out, log=lambda *_: None)
+    ckpt = train(eps, TinyTrainConfig(views=VIEWS, steps=3, batch_size=4, held_out=0.25), out,
+                 log=lambda *_: None)
     assert ckpt["steps"] == 3 and out.stat().st_size < 20e6
     assert {"one_step_psnr", "one_step_copy_psnr"} <= set(ckpt["metrics"]["all_views"])
     assert ckpt["metrics"]["first_third_person_and_wrist"]["views"] == [VIEWS[0], None, VIEWS[2]]
@@ -94,9 +94,54 @@ def test_trained_checkpoint_is_small_and_serves_through_the_adapter(tmp_path):
         == list(backend.views)
 
 
+def test_training_is_bounded_by_steps_and_reproduces_its_weights_digest(tmp_path):
+    """Same data, seed, steps and threads ⇒ the same weights, bit for bit; another seed differs."""
+    eps = [synthetic_episode(i) for i in range(4)]
+
+    def run(name, seed):
+        cfg = TinyTrainConfig(views=VIEWS, steps=4, batch_size=4, held_out=0.25, seed=seed,
+                              threads=1)
+        return train(eps, cfg, tmp_path / name, log=lambda *_: None)
+    a, b, c = run("a.pt", 0), run("b.pt", 0), run("c.pt", 1)
+    assert a["steps"] == 4 and len(a["weights_digest"]) == 64
+    assert a["weights_digest"] == b["weights_digest"] and a["data_digest"] == b["data_digest"]
+    assert c["weights_digest"] != a["weights_digest"]
+    sa, sb = (torch.load(tmp_path / n, weights_only=False)["state_dict"] for n in ("a.pt", "b.pt"))
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_mail_world_model_train_writes_a_manifest_that_reproduces(manager, tmp_path, capsys):
+    """`mail world-model train` on a `mail record-demos` file: the manifest beside the checkpoint
+    names the command, seed, steps, demonstrations and data digests and the weights digest, and
+    running its command again gives that weights digest."""
+    import json
+    import shlex
+
+    from mail_sdk.cli import main as mail_main
+    from mail_reference.demos import DemoEpisode, dataset_digest, write_hdf5
+
+    demos = tmp_path / "demos.hdf5"
+    write_hdf5(demos, [DemoEpisode(task=f"T{i % 2}", instruction="x", scene_index=i,
+                                   scene_seed=i, success=True, images=e.images,
+                                   proprio=e.proprio, actions=e.actions)
+                       for i, e in enumerate(synthetic_episode(i) for i in range(4))], {})
+    cmd = ["world-model", "train", "--demos", str(demos), "--out", str(tmp_path / "w.pt"),
+           "--steps", "3", "--seed", "2"]
+    assert mail_main(cmd) == 0
+    m = json.loads((tmp_path / "w.json").read_text())
+    assert m["seed"] == 2 and m["steps"] == 3 and m["threads"] == 1
+    assert m["demos"]["sha256"] == dataset_digest(demos) and len(m["data_digest"]) == 64
+    assert m["checkpoint_sha256"] == __import__("hashlib").sha256(
+        (tmp_path / "w.pt").read_bytes()).hexdigest()
+    (tmp_path / "w.pt").unlink()
+    again = shlex.split(m["command"])[1:]
+    assert again[:2] == ["world-model", "train"] and mail_main(again) == 0
+    assert json.loads((tmp_path / "w.json").read_text())["weights_digest"] == m["weights_digest"]
+    capsys.readouterr()
+
+
 def test_missing_checkpoint_says_how_to_train(tmp_path):
-    with pytest.raises(BackendUnavailable, match="no checkpoint at .*python -m "
-                                                 "mail_persistworld.tiny train"):
+    with pytest.raises(BackendUnavailable, match="no checkpoint at .*mail world-model train"):
         TinyWorldModelBackend(TinyWorldModelBackend.Config(checkpoint=str(tmp_path / "x.pt")))
 
 
