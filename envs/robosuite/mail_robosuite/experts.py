@@ -156,13 +156,19 @@ RELEASE_STEPS = 8
 
 
 def _pick(w: World, mem: dict, obj: str, period: float, grasp_dz: float = 0.0,
-          clearance: Callable[[float], float] | None = None) -> bool:
-    """Shared approach → descend → grasp phases; returns True once the object is held."""
+          clearance: Callable[[float], float] | None = None,
+          across: float | None = None) -> bool:
+    """Shared approach → descend → grasp phases; returns True once the object is held.
+
+    The fingers close across the object's faces (its yaw, modulo ``period``), or along the
+    world yaw ``across`` where given (a part without a body frame of its own: a handle).
+    """
     phase = mem.setdefault("phase", "approach")
     pos = w[f"{obj}_pos"]
     if phase in ("approach", "descend"):
         if "angle" not in mem:
-            mem["angle"] = _grasp_angle(w, yaw(w[f"{obj}_mat"]), period, clearance)
+            face = yaw(w[f"{obj}_mat"]) if across is None else across
+            mem["angle"] = _grasp_angle(w, face, period, clearance)
         angle = mem["angle"]
     if phase == "approach":
         target = pos + [0.0, 0.0, HOVER]
@@ -331,8 +337,66 @@ def door(w: World, mem: dict) -> np.ndarray:
     return mem["action"]
 
 
+NUT_Z = 0.02   # m: the nut's centre above the table when it rests around the peg's base
+
+
+def nut_assembly(w: World, mem: dict) -> np.ndarray:
+    """Grasp the nut by its handle, carry it above the peg with its hole turned square to the
+    peg, lower it over the peg, release and back off (robosuite's success needs the hand
+    > 4 cm from the nut)."""
+    handle, centre = w["handle_pos"], w["nut_pos"]
+    # The handle is a bar sticking out of the ring: close the fingers across it.
+    radial = handle[:2] - centre[:2]
+    if not _pick(w, mem, "handle", np.pi,
+                 across=float(np.arctan2(radial[1], radial[0])) + np.pi / 2.0):
+        return mem["action"]
+    phase = mem["phase"]
+    peg = w["peg_pos"]
+    transit_z = peg[2] + 0.20   # the peg stands 0.1 m above the table (its body at 0.85 m)
+    square = _wrap(yaw(w["peg_mat"]) - yaw(w["nut_mat"]), np.pi / 2.0)  # nut's yaw error
+    if "rot" not in mem:
+        # Latched once: of the turns within the wrist's comfortable range (±0.55π) that square
+        # the nut to the peg, the one that leaves the handle (the hand) most on the robot's
+        # side of the peg — the far side is out of reach.
+        reach = centre - w.eef_pos
+        turns = [a for k in (-2, -1, 0, 1) if abs(a := square + k * np.pi / 2.0) <= 0.55 * np.pi]
+        turn = max(turns, key=lambda a: (rot_z(a) @ reach)[0])
+        mem["rot"] = (rot_z(turn) @ down(mem["angle"])).tolist()
+    rot = np.array(mem["rot"])
+    # Closed loop on the nut itself (it may slip in the fingers): move the hand by the nut's
+    # offset from the peg's axis.
+    over = w.eef_pos[:2] + (peg[:2] - centre[:2])
+    place_z = w.eef_pos[2] + (peg[2] - 0.03 + NUT_Z - centre[2])   # nut centre at table + 2 cm
+    if phase == "held":   # lift straight up, clear of the peg
+        target = np.array([w.eef_pos[0], w.eef_pos[1], transit_z])
+        mem["action"] = w.servo(target, down(mem["angle"]), CLOSE, speed=0.6)
+        if w.eef_pos[2] > transit_z - 0.03:
+            mem["phase"] = "carry"
+    elif phase == "carry":
+        mem["action"] = w.servo(np.array([*over, transit_z]), rot, CLOSE)
+        if np.linalg.norm(peg[:2] - centre[:2]) < 0.004 and w.aligned(rot, 0.05):
+            mem["phase"] = "lower"
+    elif phase == "lower":
+        # Square the nut itself to the peg (it may have turned in the fingers).
+        rot = rot_z(square) @ w.eef_mat
+        # Down in short steps, so the servo's scaling never starves the xy correction.
+        z = max(place_z, w.eef_pos[2] - 0.01)
+        mem["action"] = w.servo(np.array([*over, z]), rot, CLOSE, speed=0.5)
+        if abs(w.eef_pos[2] - place_z) < 0.006:
+            mem["phase"], mem["t"] = "release", 0
+            mem["hold"], mem["rot"] = w.eef_pos.tolist(), w.eef_mat.tolist()
+    elif phase == "release":   # open where the nut was set down, then straight up
+        mem["action"] = w.servo(np.array(mem["hold"]), rot, OPEN, speed=0.2)
+        mem["t"] += 1
+        if mem["t"] >= RELEASE_STEPS:
+            mem["phase"] = "retreat"
+    else:
+        mem["action"] = w.servo(np.array(mem["hold"]) + [0.0, 0.0, 0.1], rot, OPEN, speed=0.6)
+    return mem["action"]
+
+
 SCRIPTS: dict[str, Script] = {"lift": lift, "stack": stack, "pick_place": pick_place,
-                              "door": door}
+                              "door": door, "nut_assembly": nut_assembly}
 
 
 # -- the Policy ------------------------------------------------------------------------------

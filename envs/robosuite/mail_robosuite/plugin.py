@@ -17,6 +17,9 @@ def register_suites(register):
     register("embedded", "mail_robosuite.suites:EmbeddedSuite",
              description="default: 4 robosuite Panda tasks, CPU, no downloads, frozen scenes "
                          "shipped")
+    register("embedded-long", "mail_robosuite.suites:EmbeddedLongSuite",
+             description="long robosuite Panda tasks (nut assembly, T_healthy > 100 steps), "
+                         "frozen scenes shipped")
 
 
 @hookimpl

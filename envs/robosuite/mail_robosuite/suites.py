@@ -27,7 +27,8 @@ from mail_sdk.types import CameraSpec, FrozenModel, Role
 __all__ = [
     "PlacementRange", "PrivilegedItem", "TaskData", "SuiteData", "load_suite_data",
     "read_suite_file",
-    "suite_names", "scene_seed", "DataSuite", "EmbeddedSuite", "UnknownNameError",
+    "suite_names", "scene_seed", "DataSuite", "EmbeddedSuite", "EmbeddedLongSuite",
+    "UnknownNameError",
     "unknown_name",
 ]
 
@@ -339,3 +340,10 @@ class EmbeddedSuite(DataSuite):
         from .robosuite_env import Freezer
 
         return Freezer(self.data)
+
+
+class EmbeddedLongSuite(EmbeddedSuite):
+    """The embedded suite's long tasks (``data/embedded-long.yaml``): healthy completions long
+    enough for the flow tenancy and the world model's generation cap to matter."""
+
+    DATA_FILE = resources.files("mail_robosuite") / "data" / "embedded-long.yaml"

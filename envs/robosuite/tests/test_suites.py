@@ -12,7 +12,7 @@ from mail_sdk.types import Role
 
 def test_data_suites_are_found_through_the_registry():
     # mail-robocasa's suite is a DataSuite of another distribution, found like a third party's.
-    assert set(suite_names()) == {"embedded", "robocasa365-atomic-seen"}
+    assert set(suite_names()) == {"embedded", "embedded-long", "robocasa365-atomic-seen"}
 
 
 def test_embedded_suite_shape():
