@@ -414,6 +414,7 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
     queue = np.zeros((0, espec.action_dim))
     qi = 0
     executed: list[np.ndarray] = []
+    path: list[np.ndarray] | None = [] if router.keeps_history else None  # motion budgets
     answered = -1  # the step whose query a fork has answered already
     if fork is not None:  # start where the healthy rollout stood (forks.py)
         at[0] = f"restoring the fork at step {fork.step}"
@@ -428,6 +429,8 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
         executed = actions[fork.trace.query_steps[-1]:]  # since the last query
         if fork.chunk is not None:
             queue, answered = fork.chunk, t
+        elif path is not None and fork.path is not None:  # the fault query at T_f: the
+            path = list(fork.path)  # motion since the previous query, as a replay has it
     trace.step_state.append(env.state_digest() if fork else initial)  # restored: audited
     if keeping:
         prefix.policy, prefix.history = policy.snapshot(), router.keeps_history
@@ -476,7 +479,7 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
             proprio = np.asarray(env.proprio(), dtype=np.float64)
             state = env.state_digest()
             obs = Observation(frames=frames, proprio=proprio, instruction=instruction, step=t,
-                              query=q)
+                              query=q, proprio_path=np.stack(path) if path else None)
             ex = (np.stack(executed) if executed else np.zeros((0, espec.action_dim)))
             at[0] = f"routing at query {q} (step {t})"
             seen, rrecs = router.route(obs, ex)
@@ -499,6 +502,7 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
                 f0 = time.perf_counter()
                 prefix.points.append(ForkPoint(t, here, policy.snapshot(), queue, obs))
                 timings["fork_s"] += time.perf_counter() - f0
+            path = [] if path is not None else None
             trace.query_steps.append(t)
             trace.state.append(state)
             trace.proprio.append(digest(proprio))
@@ -530,6 +534,8 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
         timings["step_s"] += time.perf_counter() - s0
         actions.append(a)
         executed.append(a)
+        if path is not None:
+            path.append(np.asarray(env.proprio(), dtype=np.float64))
         t += 1
         if t <= record_steps:
             trace.step_state.append(env.state_digest())

@@ -111,6 +111,7 @@ class Fork:
     trace: "Trace"  # query digests before ``query``, step states before ``step``
     queries: tuple[dict, ...]
     renders: int
+    path: np.ndarray | None = None  # chunk None: proprio after each step since query q - 1
 
     def __repr__(self) -> str:  # a job's repr must not print snapshots and frames
         return f"Fork(step={self.step}, query={self.query})"
@@ -136,7 +137,8 @@ def fork_at(healthy: "RolloutResult", t_f: int) -> Fork:
                   tr.step_state[:t0])
     renders = sum(len(x.observation.frames) for x in p.points[:q0])  # healthy: every camera
     return Fork(t0, q0, pt.env, policy, chunk, tuple(seen if p.history else seen[-1:]),
-                healthy.actions[:t0], trace, tuple(healthy.queries[:q0]), renders)
+                healthy.actions[:t0], trace, tuple(healthy.queries[:q0]), renders,
+                pt.observation.proprio_path if chunk is None else None)
 
 
 def cannot_fork(env, policy, name: str) -> str:
