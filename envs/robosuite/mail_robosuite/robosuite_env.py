@@ -117,15 +117,18 @@ class RobosuiteEnv:
         self._step = 0
         self.scene: Scene | None = None
         self.rs = self._make_robosuite()
-        self._bind()
         self.spec = EnvSpec(
             cameras=tuple(CameraSpec(name=n, role=r, height=self._size, width=self._size)
                           for n, r in self.task.cameras.items()),
             action_dim=int(self.rs.action_dim), proprio_dim=self.PROPRIO_DIM,
-            proprio_layout=dict(self.PROPRIO_LAYOUT), control_hz=self.data.control_hz,
-            proprio_parts={**{k: b - a for k, (a, b) in self.PROPRIO_LAYOUT.items()},
-                           "joint_pos": len(self._joint_qpos_idx),
-                           "joint_vel": len(self._joint_qvel_idx)})
+            proprio_layout=dict(self.PROPRIO_LAYOUT), control_hz=self.data.control_hz)
+        self._bind()
+        # named parts on offer (NamedProprio): the layout's, and the arm's joints where a model
+        # is bound at construction (a RoboCasa kitchen loads its model at the first reset)
+        joints = ({"joint_pos": len(self._joint_qpos_idx), "joint_vel": len(self._joint_qvel_idx)}
+                  if hasattr(self, "_joint_qpos_idx") else {})
+        self.spec = self.spec.model_copy(update={"proprio_parts": {
+            **{k: b - a for k, (a, b) in self.PROPRIO_LAYOUT.items()}, **joints}})
         self.model_xml = self._normalized_xml()
         self.model_sha256 = hashlib.sha256(self.model_xml.encode()).hexdigest()
         if self.store is not None and self.store.exists() and not self.data.per_scene_model:
@@ -316,13 +319,13 @@ class RobosuiteEnv:
             if p in layout:
                 base = self.proprio() if base is None else base
                 out.append(base[slice(*layout[p])])
-            elif p == "joint_pos":
-                out.append(d.qpos[self._joint_qpos_idx])
-            elif p == "joint_vel":
-                out.append(d.qvel[self._joint_qvel_idx])
-            else:
+            elif p not in self.spec.proprio_parts:
                 raise KeyError(f"proprio part {p!r} is not offered; parts: "
                                f"{', '.join(self.spec.proprio_parts)}")
+            elif p == "joint_pos":
+                out.append(d.qpos[self._joint_qpos_idx])
+            else:
+                out.append(d.qvel[self._joint_qvel_idx])
         return np.concatenate(out) if out else np.zeros(0)
 
     def _base_pose(self) -> tuple[np.ndarray, np.ndarray]:
