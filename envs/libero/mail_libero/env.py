@@ -151,13 +151,7 @@ class LiberoEnv(RobosuiteEnv):
         self._eef_site = rs.robots[0].eef_site_id
         self._eef_body = rs.sim.model.body_name2id(rs.robots[0].robot_model.eef_name)
         self._gripper_qpos_idx = list(rs.robots[0]._ref_gripper_joint_pos_indexes)
-        names = set(rs.sim.model.camera_names)
-        missing = [c for c in self.task.cameras if c not in names]
-        if missing:
-            raise UnknownNameError(
-                f"task {self.task.name!r}: camera(s) {missing} not in the model; valid "
-                f"cameras: {', '.join(rs.sim.model.camera_names)}")
-        self._camera_ids = {c: rs.sim.model.camera_name2id(c) for c in self.task.cameras}
+        self._bind_cameras()
 
     def _asset_roots(self) -> dict[str, str]:
         from libero.libero import get_libero_path

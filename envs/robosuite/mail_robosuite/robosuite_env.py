@@ -207,13 +207,7 @@ class RobosuiteEnv:
         # the arm's joints, as robosuite's robot0_joint_pos / robot0_joint_vel observables read
         self._joint_qpos_idx = list(robot._ref_joint_pos_indexes)
         self._joint_qvel_idx = list(robot._ref_joint_vel_indexes)
-        names = set(rs.sim.model.camera_names)
-        missing = [c for c in self.task.cameras if c not in names]
-        if missing:
-            raise UnknownNameError(
-                f"task {self.task.name!r}: camera(s) {missing} not in the model; valid "
-                f"cameras: {', '.join(rs.sim.model.camera_names)}")
-        self._camera_ids = {c: rs.sim.model.camera_name2id(c) for c in self.task.cameras}
+        self._bind_cameras()
         for key, item in self.task.privileged.items():
             lookup = {"body": rs.sim.model.body_names, "site": rs.sim.model.site_names,
                       "joint": rs.sim.model.joint_names}[item.kind]
@@ -221,6 +215,16 @@ class RobosuiteEnv:
                 raise UnknownNameError(unknown_name(item.kind, item.element, sorted(
                     n for n in lookup if n), f"privileged item {key!r} of task "
                     f"{self.task.name!r}"))
+
+    def _bind_cameras(self) -> None:
+        """The task's cameras in the current model (one error naming any that is not)."""
+        model = self.rs.sim.model
+        missing = [c for c in self.task.cameras if c not in set(model.camera_names)]
+        if missing:
+            raise UnknownNameError(
+                f"task {self.task.name!r}: camera(s) {missing} not in the model; valid "
+                f"cameras: {', '.join(model.camera_names)}")
+        self._camera_ids = {c: model.camera_name2id(c) for c in self.task.cameras}
 
     def _asset_roots(self) -> dict[str, str]:
         import robosuite
