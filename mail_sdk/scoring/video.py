@@ -294,8 +294,8 @@ class _RecordingRouter:
         self.latest: dict[str, Seen] = {}
         self.provenance: list[dict[str, str]] = []
 
-    def reset(self) -> None:
-        self._router.reset()
+    def reset(self, history=()) -> None:
+        self._router.reset(history)
         self.latest, self.provenance = {}, []
 
     def route(self, observation, executed):
@@ -329,7 +329,7 @@ class _StoredRouter:
         self.latest: dict[str, Seen] = {}
         self.provenance: list[dict[str, str]] = []
 
-    def reset(self) -> None:
+    def reset(self, history=()) -> None:  # re-rendering never forks: history is empty
         self.latest, self.provenance = {}, []
 
     def route(self, observation, executed):
