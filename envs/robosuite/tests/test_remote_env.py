@@ -95,17 +95,17 @@ def test_mail_run_with_env_python_same_outcomes_and_a_killed_child(env_python, t
                                                                    store_contents, env_child):
     """The issue's bar: `mail run examples/arms/embedded.yaml --tasks Lift --scenes 1
     --env-python .venv-robosuite/bin/python` gives the same store as without the flag (one arm,
-    healthy + 3 cells); killing the child mid-rollout records an errored rollout with the cause,
+    healthy + 9 cells); killing the child mid-rollout records an errored rollout with the cause,
     and a resumed run completes."""
     base = ["run", str(ROOT / "examples/arms/embedded.yaml"), "--tasks", "Lift", "--scenes", "1",
-            "--arms", "Base", "--cells", "W30,T45,B60", "--workers", "1", "--no-progress"]
+            "--arms", "Base", "--cells", "all", "--workers", "1", "--no-progress"]
     r = mail(*base, "--store", str(tmp_path / "local.sqlite"))
     assert r.returncode == 0, r.stderr
     remote = [*base, "--store", str(tmp_path / "remote.sqlite"), "--env-python", env_python]
     proc = subprocess.Popen([sys.executable, "-m", "mail_sdk.cli", *remote], text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     pid = env_child("Lift")
-    time.sleep(8)  # the child starts (~3 s), then the healthy rollout runs
+    time.sleep(4)  # the child starts (~3 s), then the rollouts run (forked: a few seconds)
     os.kill(pid, signal.SIGKILL)
     out, err = proc.communicate(timeout=900)
     assert proc.returncode == 4, out + err

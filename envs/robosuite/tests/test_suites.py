@@ -12,7 +12,8 @@ from mail_sdk.types import Role
 
 def test_data_suites_are_found_through_the_registry():
     # mail-robocasa's suite is a DataSuite of another distribution, found like a third party's.
-    assert set(suite_names()) == {"embedded", "embedded-long", "robocasa365-atomic-seen"}
+    libero = {"libero", "libero-spatial", "libero-object", "libero-goal", "libero-10", "libero-90"}
+    assert set(suite_names()) == {"embedded", "embedded-long", "robocasa365-atomic-seen", *libero}
 
 
 def test_embedded_suite_shape():
