@@ -194,14 +194,18 @@ def test_a_hanging_child_is_killed_after_the_call_timeout(toy):
     env.close()
 
 
-def _kill_when_seen(find, task: str, after: float, killed: list) -> threading.Thread:
-    """Kill -9 the first env child of ``task`` ``after`` s after it appears."""
+def _kill_when_held(marker: Path, killed: list) -> threading.Thread:
+    """Kill -9 the env child that wrote its pid to ``marker`` (MAIL_TOY_HOLD) and hangs."""
 
     def run():
-        pid = find(task, 60)
-        time.sleep(after)
-        os.kill(pid, signal.SIGKILL)
-        killed.append(pid)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if marker.exists() and marker.read_text():
+                pid = int(marker.read_text())
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+                return
+            time.sleep(0.01)
 
     t = threading.Thread(target=run, daemon=True)
     t.start()
@@ -209,13 +213,14 @@ def _kill_when_seen(find, task: str, after: float, killed: list) -> threading.Th
 
 
 def test_a_child_killed_mid_rollout_is_an_errored_rollout_and_a_resumed_run_completes(
-        toy, kit, tmp_path, store_contents, env_child):
+        toy, kit, tmp_path, store_contents, monkeypatch):
     arms = [kit.arm("servo")]
     cfg = dict(suite="toy-slow", tasks=("reach",), scenes=4, cells=CELLS3, workers=0)
     with ResultsStore(tmp_path / "local.sqlite") as st:
         run_bench(arms, st, BenchConfig(**cfg), manager=toy)
     killed: list[int] = []
-    watcher = _kill_when_seen(env_child, "reach", 1.5, killed)
+    monkeypatch.setenv("MAIL_TOY_HOLD", str(tmp_path / "held"))  # the children inherit it
+    watcher = _kill_when_held(tmp_path / "held", killed)
     with ResultsStore(tmp_path / "remote.sqlite") as st:
         s = run_bench(arms, st, BenchConfig(**cfg, env_python=PY), manager=toy)
     watcher.join()

@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -90,6 +91,21 @@ def test_scenes_and_check_env_run_in_the_env_python(env_python, tmp_path):
     assert r.returncode == 0 and "all checks passed" in r.stdout, r.stdout + r.stderr
 
 
+def _wait_for_rollouts(store: Path, n: int, timeout: float = 600) -> None:
+    """Until ``store`` holds ``n`` committed rollouts (a kill after a fixed sleep can land after
+    a fast machine has finished the run)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with sqlite3.connect(f"file:{store}?mode=ro", uri=True, timeout=1) as db:
+                if db.execute("SELECT COUNT(*) FROM rollouts").fetchone()[0] >= n:
+                    return
+        except sqlite3.OperationalError:  # not created yet
+            pass
+        time.sleep(0.05)
+    raise AssertionError(f"{store} did not reach {n} rollouts within {timeout} s")
+
+
 @pytest.mark.slow
 def test_mail_run_with_env_python_same_outcomes_and_a_killed_child(env_python, tmp_path,
                                                                    store_contents, env_child):
@@ -105,7 +121,7 @@ def test_mail_run_with_env_python_same_outcomes_and_a_killed_child(env_python, t
     proc = subprocess.Popen([sys.executable, "-m", "mail_sdk.cli", *remote], text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     pid = env_child("Lift")
-    time.sleep(4)  # the child starts (~3 s), then the rollouts run (forked: a few seconds)
+    _wait_for_rollouts(tmp_path / "remote.sqlite", 2)  # mid-run: 8 rollouts still to go
     os.kill(pid, signal.SIGKILL)
     out, err = proc.communicate(timeout=900)
     assert proc.returncode == 4, out + err

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import pickle
 import sys
 import time
@@ -107,6 +108,13 @@ class ToyEnv:
         self._t += 1
         if self.step_delay:
             time.sleep(self.step_delay)
+        hold = os.environ.get("MAIL_TOY_HOLD")
+        if hold and self._t == 3 and not os.path.exists(hold):
+            # Kill tests: the first env to reach step 3 says so and hangs, a target that is
+            # provably mid-rollout (a timed kill can land after the run has finished).
+            with open(hold, "w") as f:
+                f.write(str(os.getpid()))
+            time.sleep(120)
 
     def proprio(self) -> np.ndarray:
         return np.concatenate([self._p, [1.0, 0.0, 0.0, 0.0], [0.04 * (1 - self._g)] * 2])
