@@ -18,6 +18,7 @@ import difflib
 import importlib
 import importlib.metadata as md
 import os
+import threading
 import types
 import warnings
 from dataclasses import dataclass, field
@@ -42,6 +43,7 @@ __all__ = [
 
 
 _SHARED: dict[Any, Any] = {}
+_SHARED_LOCK = threading.RLock()
 
 
 def shared(key: Any, load: Callable[[], Any]) -> Any:
@@ -50,9 +52,10 @@ def shared(key: Any, load: Callable[[], Any]) -> Any:
     process shares. A Ray GPU host makes one policy or world-model instance per rollout
     worker (each with its own episode state); with this, their weights are loaded once per
     GPU. ``key`` must name the content (e.g. the file's digest), not only its path."""
-    if key not in _SHARED:
-        _SHARED[key] = load()
-    return _SHARED[key]
+    with _SHARED_LOCK:  # lockstep lanes make their instances from several threads
+        if key not in _SHARED:
+            _SHARED[key] = load()
+        return _SHARED[key]
 
 
 def file_key(path: Any, *extra: Any) -> tuple:
@@ -287,8 +290,15 @@ class PluginManager:
         """Build ``name`` with ``config`` and check it against its protocol (Gymnasium's
         ``make`` + ``check_env``): a constructor that raises, or an object that lacks a
         member of the protocol, is one ``PluginError`` naming the plugin."""
-        entry = self.get(kind, name)
-        python = self.env_python(name) if kind == "suites" else None
+        if kind == "suites":
+            return self.make_suite(name, **config)
+        return self._build(self.get(kind, name), config)
+
+    def make_suite(self, name: str, /, python: str | None = None, **config: Any) -> Any:
+        """Suite ``name``, served by a child started with ``python`` when given, else with the
+        interpreter :meth:`env_python` names, else in this process."""
+        entry = self.get("suites", name)
+        python = self.env_python(name, python)
         if python:
             return self._remote_suite(entry, python, config)
         return self._build(entry, config)

@@ -145,6 +145,11 @@ class _Batcher:
             raise q.error
         return q.chunk, q.infer_ms
 
+    def notify(self) -> None:
+        """The number of clients changed: a batch waiting for one that left may run now."""
+        with self._cv:
+            self._cv.notify_all()
+
     def _run(self, batch: list[_Query]) -> None:
         t0 = time.perf_counter()
         try:

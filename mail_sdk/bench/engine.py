@@ -24,6 +24,7 @@ import gc
 import hashlib
 import json
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -604,15 +605,19 @@ class Worker:
         watch: enforces the arms' deadlines on plugin calls (default: in this process).
         hosted: ``(kind, ref, slot) → plugin or None``: a plugin made elsewhere (a Ray GPU
             host, ``execution.GpuPlacement``) instead of here; ``None`` makes it here.
+        remote_envs: every env in a child process (the suite's interpreter, else this one):
+            a worker of lockstep lanes (mail_sdk.bench.lockstep) holds no simulator itself.
+        front: ``(policy, ref) → what the rollout calls``, e.g. a lane's share of a batch.
     """
 
     def __init__(self, manager=None, watch: Watch | None = None,
-                 hosted: Callable[[str, PluginRef, tuple], Any] | None = None):
+                 hosted: Callable[[str, PluginRef, tuple], Any] | None = None,
+                 remote_envs: bool = False, front: Callable[[Any, PluginRef], Any] | None = None):
         from ..plugins import get_manager
 
         self.manager = manager or get_manager()
         self.watch = watch or Watch()
-        self.hosted = hosted
+        self.hosted, self.remote_envs, self.front = hosted, remote_envs, front
         self._suites: dict[str, Any] = {}
         self._env_key: tuple[str, str] | None = None
         self._env: Env | None = None
@@ -629,7 +634,9 @@ class Worker:
             self._close_env()
             s = self._suites.get(suite)
             if s is None:
-                s = self._suites[suite] = self.manager.make("suites", suite)
+                python = (self.manager.env_python(suite) or sys.executable) \
+                    if self.remote_envs else None
+                s = self._suites[suite] = self.manager.make_suite(suite, python)
             with self.watch.call("env", f"{suite}/{task}", "make_env"):
                 self._env = s.make_env(task)
             self._env_key = key
@@ -700,7 +707,10 @@ class Worker:
                                    job.arm.cameras.get(job.task.name), job.task.name)
                 env = _Watched(view, "env", f"{job.suite}/{job.task.name}", self.watch)
                 stage = f"making policy {job.arm.policy.name!r}"
-                tapped = tap_from_env(self._plugin("policies", job.arm.policy),  # MAIL_TAP
+                policy = self._plugin("policies", job.arm.policy)
+                if self.front is not None:
+                    policy = self.front(policy, job.arm.policy)
+                tapped = tap_from_env(policy,  # MAIL_TAP
                                       {"arm": job.arm.name, "task": job.task.name,
                                        "scene": job.scene.index, "rollout": job.label},
                                       job.arm.cameras.get(job.task.name))

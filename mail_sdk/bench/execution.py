@@ -529,15 +529,23 @@ class RayExecutor:
 
 def make_executor(backend: str, workers: int | None, address: str | None = None,
                   manager=None, gpu: GpuPlacement | None = None) -> Executor:
-    """``local`` (``workers`` = 0: this process), or ``ray``. Workers in other processes
-    rebuild ``manager``'s plugin set, so a run's recorded plugins are what its workers used."""
+    """``local`` (``workers`` = 0: this process), ``lockstep`` (``workers`` lanes in this
+    process, their envs in child processes, their queries batched: mail_sdk.bench.lockstep),
+    or ``ray``. Workers in other processes rebuild ``manager``'s plugin set, so a run's
+    recorded plugins are what its workers used."""
     from ..plugins import get_manager
 
     m = manager or get_manager()
+    if backend in ("local", "lockstep") and gpu is not None:
+        raise ValueError("GPU placement (--policy-gpus) needs the ray backend")
     if backend == "local":
-        if gpu is not None:
-            raise ValueError("GPU placement (--policy-gpus) needs the ray backend")
         return SerialExecutor(m) if workers == 0 else LocalPoolExecutor(workers, m.plugin_set())
+    if backend == "lockstep":
+        from .lockstep import LockstepExecutor
+
+        if workers == 0:
+            raise ValueError("the lockstep backend needs at least one lane (--workers K)")
+        return LockstepExecutor(workers, m)
     if backend == "ray":
         return RayExecutor(workers or None, address, plugins=m.plugin_set(), gpu=gpu)
-    raise ValueError(f"unknown backend {backend!r}; backends are local, ray")
+    raise ValueError(f"unknown backend {backend!r}; backends are local, lockstep, ray")

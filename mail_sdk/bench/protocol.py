@@ -79,7 +79,8 @@ class BenchConfig(FrozenModel):
         cells: the official cells to run (default: all nine).
         faults: auxiliary fault schedules run for every arm (diagnostic, not scored).
         seed: the run seed; each rollout's policy seed is ``policy_seed(seed, task, scene)``.
-        backend: ``local`` (process pool) or ``ray``.
+        backend: ``local`` (process pool), ``lockstep`` (rollouts driven at once by this
+            process, queries batched: bench.lockstep) or ``ray``.
         workers: worker processes; ``None`` = number of cores, 0 = this process.
         address: Ray cluster address (``None``: start a local cluster).
         gpu: with the ray backend, policies (and world-model predictors) on GPU hosts,

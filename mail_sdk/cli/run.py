@@ -32,8 +32,12 @@ def add_parser(sub) -> None:
                         "'stale:all@0.45:delay=16+freeze:wrist@s40' (repeatable; diagnostic)")
     p.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
     p.add_argument("--workers", type=int,
-                   help="worker processes (default: number of cores; 0: run in this process)")
-    p.add_argument("--backend", choices=("local", "ray"), default="local")
+                   help="worker processes (default: number of cores; 0: run in this process); "
+                        "lockstep: rollouts driven at once")
+    p.add_argument("--backend", choices=("local", "lockstep", "ray"), default="local",
+                   help="local: a process pool; lockstep: rollouts driven at once by this "
+                        "process, envs in child processes, policy queries batched; ray: a "
+                        "Ray cluster (default: %(default)s)")
     p.add_argument("--address", help="Ray cluster address (default: start a local cluster)")
     p.add_argument("--policy-gpus", type=float, metavar="G",
                    help="ray: run every arm's policy on GPU hosts of G GPUs each (one host per "

@@ -317,6 +317,23 @@ class ToyExpert(ToyServo):
         return self.env.privileged()["cube_pos"]
 
 
+class ToyBatched(ToyServo):
+    """``toy-servo`` that is ``mail_sdk.Batched``: each query answered by its own instance,
+    so a batch equals the lone calls bit for bit. ``batches`` records every batch's size."""
+
+    batches: list[int] = []
+
+    def act_batch(self, queries) -> list[ActionChunk]:
+        ToyBatched.batches.append(len(queries))
+        return [policy.act_one(obs) for policy, obs in queries]
+
+    def act_one(self, obs) -> ActionChunk:
+        return ToyServo.act(self, obs)
+
+    def act(self, obs) -> ActionChunk:
+        return self.act_batch([(self, obs)])[0]
+
+
 class ToyStall(ToyServo):
     """``toy-servo`` that hangs (sleeps for an hour) when made, in ``reset``, or in ``act`` from
     query ``at_query`` on (``stall_in``: make, reset, act), or cannot be made at all
@@ -430,6 +447,8 @@ def register_policies(register):
              description="toy vision policy (wrist precise, third-person coarse)")
     register("toy-expert", "mail_thirdparty_fixture.toybench:ToyExpert",
              description="toy scripted expert (PRIVILEGED: reads simulator state)")
+    register("toy-batched", "mail_thirdparty_fixture.toybench:ToyBatched",
+             description="toy-servo answering batches (mail_sdk.Batched; tests)")
     register("toy-stall", "mail_thirdparty_fixture.toybench:ToyStall",
              description="toy-servo that hangs in reset or act, or cannot be made (tests)")
 
