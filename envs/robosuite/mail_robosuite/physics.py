@@ -19,11 +19,13 @@ robosuite 1.5.2's ``env.step`` (``tests/test_physics.py`` compares whole episode
 embedded task). :func:`lean_substeps` builds it only for the configuration it reproduces and
 says why not otherwise (a mobile base, another controller or robosuite version): the env
 then runs robosuite's control at every substep. ``RobosuiteEnv.physics`` says which:
-``"lean"`` or ``"stock (<why>)"``.
+``"lean"`` or ``"stock (<why>)"``; ``MAIL_LEAN_PHYSICS=0`` makes it stock everywhere (to rule
+the lean step out, or to time it: benchmarks/bench_demo.py).
 """
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
@@ -37,6 +39,8 @@ def lean_substeps(rs: Any) -> "LeanSubsteps | str":
     """A :class:`LeanSubsteps` for robosuite env ``rs``, or why its substeps cannot be lean."""
     import robosuite
 
+    if os.environ.get("MAIL_LEAN_PHYSICS", "1") == "0":  # to rule it out, or time it
+        return "MAIL_LEAN_PHYSICS=0"
     if robosuite.__version__ != ROBOSUITE_VERSION:  # before importing 1.5.2's module layout
         return f"robosuite {robosuite.__version__} (the lean substeps reproduce {ROBOSUITE_VERSION})"
     from robosuite.controllers.composite.composite_controller import CompositeController

@@ -92,3 +92,12 @@ def test_a_mobile_base_or_another_controller_keeps_robosuites_control_at_every_s
         assert lean_substeps(env.rs) == "the OSC controller interpolates its goal"
     finally:
         env.close()
+
+
+def test_mail_lean_physics_0_switches_the_lean_step_off(embedded, monkeypatch):
+    monkeypatch.setenv("MAIL_LEAN_PHYSICS", "0")
+    env = embedded.make_env("Lift")
+    try:
+        assert env.physics == "stock (MAIL_LEAN_PHYSICS=0)"
+    finally:
+        env.close()
