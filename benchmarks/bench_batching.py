@@ -61,6 +61,27 @@ def in_process(checkpoint: str, sizes: list[int], repeats: int) -> dict[int, flo
     return {b: n / best[b] for b in sizes}
 
 
+def arithmetic(checkpoint: str, n: int, repeats: int) -> float:
+    """Seconds per sample of the model's forward pass alone (per-sample, as ``act_batch``
+    runs it) at batch ``n``: the part of a query that batching cannot remove on a CPU."""
+    import torch
+
+    from mail_reference.policy import MAX_WORDS, batch_inputs
+
+    p = make_policy("reference", checkpoint=checkpoint)
+    mc, rng = p.model.cfg, np.random.default_rng(2)
+    s, c = mc.image_size, len(mc.cameras)
+    x = batch_inputs(rng.integers(0, 256, (n, c, s, s, 3), dtype=np.uint8), np.ones((n, c), bool),
+                     rng.normal(size=(n, mc.proprio_dim)), np.zeros((n, MAX_WORDS), np.int64))
+    best = float("inf")
+    with torch.inference_mode():
+        for _ in range(max(repeats, 5)):
+            t0 = time.perf_counter()
+            p.model(*x, per_sample=True)
+            best = min(best, time.perf_counter() - t0)
+    return best / n
+
+
 def through_serve(checkpoint: str, clients: int, queries: int, max_batch: int) -> float:
     from mail_openpi.client import OpenPIPolicy
 
@@ -133,6 +154,10 @@ def main() -> None:
           "bit-identical to unbatched act:")
     for b in sizes:
         print(f"   batch {b:2d}: {qps[b]:7.1f} queries/s  ({qps[b] / qps[1]:.2f}× batch 1)")
+    floor = arithmetic(args.checkpoint, max(sizes), args.repeats)
+    print(f"   the forward pass alone at batch {max(sizes)}: {floor * 1e3:.2f} ms per query, "
+          f"{floor * qps[1]:.0%} of a batch-1 query: batching can reach at most "
+          f"{1 / (floor * qps[1]):.2f}× on this CPU")
     served = {mb: through_serve(args.checkpoint, args.clients, args.queries, mb)
               for mb in (1, args.clients)}
     print(f"2. mail serve --protocol openpi, {args.clients} concurrent clients in lockstep: "

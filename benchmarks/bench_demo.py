@@ -65,14 +65,21 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, help="first N bench scenes per task (default: all)")
     ap.add_argument("--tasks", help="comma-separated embedded tasks (default: all)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--keep", metavar="DIR", help="keep both stores there (before.sqlite, "
+                    "after.sqlite: `mail report DIR/after.sqlite --base Base --ladder`)")
     args = ap.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    with tempfile.TemporaryDirectory() as d:
-        walls = {label: run_side(label, Path(d) / f"{label}.sqlite", args) for label in SIDES}
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(args.keep or tmp)
+        d.mkdir(parents=True, exist_ok=True)
+        for label in SIDES:  # a fresh run, never a resumed one
+            for f in d.glob(f"{label}.sqlite*"):
+                f.unlink()
+        walls = {label: run_side(label, d / f"{label}.sqlite", args) for label in SIDES}
         got = {}
         for label in SIDES:
-            with ResultsStore(Path(d) / f"{label}.sqlite") as st:
+            with ResultsStore(d / f"{label}.sqlite") as st:
                 got[label] = (*collect(st), scores(st))
     (bw, bs, bscore), (aw, as_, ascore) = got["before"], got["after"]
     print(f"\n{'arm':<24}{'S_MAIL':>10}{'steps before→after':>28}")
