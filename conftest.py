@@ -9,6 +9,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 os.environ.setdefault("RAY_AUTH_MODE", "disabled")
+import mail_sdk  # noqa: E402,F401  (pins OpenBLAS's kernel before any test loads numpy)
 
 # The test-only plugin distributions (the third-party fixture, the two example packages) are
 # installed by scripts/setup.sh into .test-plugins/, outside the venv, so that they are

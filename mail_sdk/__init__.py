@@ -3,6 +3,7 @@
 Importing this package loads no plugin and no model code; ``make_*`` loads plugins lazily.
 """
 
+from . import _blas  # noqa: F401  (first: it must run before numpy loads)
 from .errors import MailError
 from .plugins import (
     PluginError,

@@ -414,10 +414,11 @@ class _RayWorker:
 
 def _forwarded_env() -> dict[str, str]:
     """What a rollout worker on any node must see of this driver's environment: the SDK's
-    own variables (MAIL_ENV_PYTHON, MAIL_TAP, …) and the GL platform. A cluster started
-    elsewhere (``--address``) does not inherit them otherwise."""
-    return {k: v for k, v in os.environ.items()
-            if k.startswith("MAIL_") or k in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    own variables (MAIL_ENV_PYTHON, MAIL_TAP, …), the GL platform and the BLAS kernel
+    (``mail_sdk/_blas.py``). A cluster started elsewhere (``--address``) does not inherit them
+    otherwise."""
+    return {k: v for k, v in os.environ.items() if k.startswith("MAIL_")
+            or k in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "OPENBLAS_CORETYPE")}
 
 
 class RayExecutor:

@@ -28,7 +28,8 @@ def in_libero(code: str, *args: str, timeout: int = 900) -> dict:
                        env={"MAIL_ENV_PYTHON": "in-process", "MUJOCO_GL": "egl",
                             "PYOPENGL_PLATFORM": "egl", "PATH": "/usr/bin:/bin",
                             **{k: v for k, v in __import__("os").environ.items()
-                               if k in ("HOME", "XDG_CACHE_HOME", "MAIL_SCENES_DIR")}})
+                               if k in ("HOME", "XDG_CACHE_HOME", "MAIL_SCENES_DIR",
+                                        "OPENBLAS_CORETYPE")}})
     if r.returncode != 0:
         raise AssertionError(f"subprocess failed (rc {r.returncode}):\n{r.stderr[-4000:]}")
     return json.loads(r.stdout.strip().splitlines()[-1])

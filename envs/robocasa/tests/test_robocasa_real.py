@@ -108,6 +108,8 @@ def test_layout_is_robocasas_dataset_state():
 
 
 def test_golden_reference_is_what_robocasa_produces_now():
+    # 1e-6: the golden file was written on another CPU, whose BLAS kernels round the float32
+    # state differently (~1e-7); a convention error (order, frame, sign) is of order 1.
     golden = json.loads(GOLDEN.read_text())
     now = reference()
     assert now["split"] == golden["split"]
@@ -117,9 +119,9 @@ def test_golden_reference_is_what_robocasa_produces_now():
             if isinstance(x, dict):
                 assert x.keys() == y.keys()
                 for k in x:
-                    np.testing.assert_allclose(x[k], y[k], rtol=0, atol=1e-9)
+                    np.testing.assert_allclose(x[k], y[k], rtol=0, atol=1e-6)
             else:
-                np.testing.assert_allclose(x, y, rtol=0, atol=1e-9)
+                np.testing.assert_allclose(x, y, rtol=0, atol=1e-6)
 
 
 def test_snapshot_restores_the_sites_robocasa_fixtures_write(probe):
