@@ -3,10 +3,10 @@
 It is ``mail run`` on the packaged arms file (Base, Clean FT + prediction, Missing-view FT,
 MINT) followed by ``mail report``: the main table and the paired intervals are printed and a
 self-contained HTML report is written. Re-running resumes. The default subset (2 scenes per
-task, 248 rollouts) took 3 min 26 s on 2 cores; a slower 2-core machine has taken ~4.5× as
-long, so it is sized to stay near a quarter of an hour there. ``--scenes N`` runs more,
-``--full`` every bench scene of every task (38 min 49 s here before prefix forks and the lean
-physics step).
+task, 248 rollouts) took 1 min 34 s on a quiet 2-core machine and 3 min 26 s on a loaded
+one; a slow 2-core machine has taken ~4.5× as long, so it is sized to stay within a quarter
+of an hour there. ``--scenes N`` runs more, ``--full`` every bench scene of every task
+(17 min 22 s on the quiet machine; budget ~80 min on a slow one).
 """
 
 from __future__ import annotations
