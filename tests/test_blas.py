@@ -7,9 +7,9 @@ import sys
 
 import pytest
 
-AVX2 = os.path.exists("/proc/cpuinfo") and {"avx2", "fma"} <= set(
-    next((ln.split(":", 1)[1].split() for ln in open("/proc/cpuinfo") if ln.startswith("flags")),
-         []))
+from mail_sdk._blas import cpu_flags
+
+AVX2 = {"avx2", "fma"} <= cpu_flags()
 
 
 def load_numpy(**env: str) -> tuple[str, str]:
