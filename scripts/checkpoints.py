@@ -41,20 +41,18 @@ def shipped() -> dict[str, Path]:
 
 
 def recipe(name: str, rec: dict) -> dict:
-    """The manifest's recipe in one shape: command, seed, steps, data and weights digests, the
-    demonstrations' sha256 and the command that recorded them."""
+    """The manifest's recipe in one shape: command, seed, steps, data and weights digests, and
+    per demonstrations file its sha256 and the command that recorded it."""
+    demos = [(d["sha256"], (d.get("recorded") or {}).get("command")) for d in rec.get("demos") or ()]
     if name.startswith("reference/"):  # `mail train`'s record (seed and steps per stage)
         cfg = rec["train_config"]
-        demos = rec.get("demonstrations") or {}
         return {"command": rec["command"], "seed": cfg["seed"], "steps": cfg["steps"],
                 "threads": cfg["threads"], "data_digest": rec["data_digest"],
-                "weights_digest": rec["weights_digest"], "demos_sha256": rec["demos_sha256"],
-                "demos_command": demos.get("command"), "wall_s": rec.get("wall_s")}
-    demos = rec.get("demos") or {}
+                "weights_digest": rec["weights_digest"], "demos": demos or None,
+                "wall_s": rec.get("wall_s")}
     return {"command": rec.get("command"), "seed": rec.get("seed"), "steps": rec.get("steps"),
             "threads": rec.get("threads"), "data_digest": rec.get("data_digest"),
-            "weights_digest": rec.get("weights_digest"), "demos_sha256": demos.get("sha256"),
-            "demos_command": (demos.get("recorded") or {}).get("command"),
+            "weights_digest": rec.get("weights_digest"), "demos": demos or None,
             "wall_s": rec.get("train_seconds")}
 
 
@@ -77,6 +75,8 @@ def verify() -> int:
         r = recipe(name, rec)
         sha = hashlib.sha256(pt.read_bytes()).hexdigest()
         problems = [f"the manifest has no {k}" for k, v in r.items() if v is None]
+        problems += [f"the manifest does not say how demonstrations {sha[:12]} were recorded"
+                     for sha, cmd in r["demos"] or () if not cmd]
         want_sha = rec.get("checkpoint_sha256", rec.get("sha256"))
         if sha != want_sha:
             problems.append(f"file sha256 {sha[:12]} ≠ manifest {str(want_sha)[:12]}")
@@ -86,23 +86,24 @@ def verify() -> int:
         bad += bool(problems)
         print(f"{name:20s} {'ok' if not problems else 'MISMATCH'}  weights {got[:12]}  "
               f"seed {r['seed']}  steps {r['steps']}  threads {r['threads']}  "
-              f"demos {str(r['demos_sha256'])[:12]}  data {str(r['data_digest'])[:12]}")
+              f"demos {','.join(sha[:12] for sha, _ in r['demos'] or ())}  data {str(r['data_digest'])[:12]}")
         print(f"{'':20s} {r['command']}")
         for p in problems:
             print(f"{'':20s} {p}")
     return 1 if bad else 0
 
 
-def _with(command: str, **options: str) -> list[str]:
-    """The recorded command with ``--option value`` set (replaced where present)."""
+def _with(command: str, **options: str | list[str]) -> list[str]:
+    """The recorded command with ``--option value`` set where the option first was (else at the
+    end), its other occurrences dropped; a list value repeats it, as for several ``--demos``."""
     argv = shlex.split(command)
     for opt, value in options.items():
         flag = "--" + opt.replace("_", "-")
-        if flag in argv:
+        at = argv.index(flag) if flag in argv else len(argv)
+        while flag in argv:
             i = argv.index(flag)
-            argv[i + 1] = value
-        else:
-            argv += [flag, value]
+            del argv[i:i + 2]
+        argv[at:at] = [a for v in ([value] if isinstance(value, str) else value) for a in (flag, v)]
     return argv
 
 
@@ -114,7 +115,7 @@ def _run(argv: list[str]) -> float:
     return time.perf_counter() - t0
 
 
-def reproduce(demos: Path | None, work: Path, only: list[str]) -> int:
+def reproduce(demos: list[Path], work: Path, only: list[str]) -> int:
     from mail_reference.demos import dataset_digest
 
     work.mkdir(parents=True, exist_ok=True)
@@ -123,32 +124,29 @@ def reproduce(demos: Path | None, work: Path, only: list[str]) -> int:
                for n, p in targets.items()}
     results: list[tuple[str, str, str, str]] = []
     files: dict[str, Path] = {}   # demos sha256 → a file with exactly those bytes
-    if demos is not None:
-        files[dataset_digest(demos)] = demos
+    for d in demos:
+        files[dataset_digest(d)] = d
     for r in recipes.values():
-        want = r["demos_sha256"]
-        if want in files:
-            continue
-        out = work / f"demos-{want[:12]}.hdf5"
-        # `mail demos` was the first name of `mail record-demos` (same options).
-        cmd = r["demos_command"].replace("mail demos ", "mail record-demos ", 1)
-        secs = _run(_with(cmd, out=str(out)))
-        got = dataset_digest(out)
-        results.append(("demonstrations", want[:12], got[:12], f"{secs:.0f} s"))
-        files[got] = out
+        for want, cmd in r["demos"]:
+            if want in files:
+                continue
+            out = work / f"demos-{want[:12]}.hdf5"
+            # `mail demos` was the first name of `mail record-demos` (same options).
+            cmd = cmd.replace("mail demos ", "mail record-demos ", 1)
+            secs = _run(_with(cmd, out=str(out)))
+            got = dataset_digest(out)
+            results.append(("demonstrations", want[:12], got[:12], f"{secs:.0f} s"))
+            files[want] = out   # remade, even if not byte for byte: train on it and compare
     done: set[str] = set()
     for name, r in recipes.items():
         if r["command"] in done:
             continue   # `mail train --stage all` makes all three reference stages at once
         done.add(r["command"])
-        src = files.get(r["demos_sha256"])
-        if src is None:
-            results.append((name, r["weights_digest"][:12], "(no demonstrations)", ""))
-            continue
+        src = [str(files[sha]) for sha, _ in r["demos"]]
         if name.startswith("reference/"):
-            argv = _with(r["command"], demos=str(src), out=str(work / "reference"))
+            argv = _with(r["command"], demos=src, out=str(work / "reference"))
         else:
-            argv = _with(r["command"], demos=str(src), out=str(work / Path(targets[name]).name))
+            argv = _with(r["command"], demos=src, out=str(work / Path(targets[name]).name))
         secs = _run(argv)
         for other, o in recipes.items():
             if o["command"] != r["command"]:
@@ -171,7 +169,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     sub.add_parser("verify", help="shipped files against their manifests (seconds)")
     r = sub.add_parser("reproduce", help="re-run the recipes and compare weights digests")
-    r.add_argument("--demos", type=Path, help="an already recorded demonstrations file")
+    r.add_argument("--demos", type=Path, action="append", default=[],
+                   help="an already recorded demonstrations file (repeatable)")
     r.add_argument("--work", type=Path, default=Path("runs/checkpoints"))
     r.add_argument("--only", nargs="*", default=[], choices=["reference", "world-model"])
     args = ap.parse_args(argv)

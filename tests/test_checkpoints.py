@@ -35,3 +35,7 @@ def test_a_recorded_command_is_rerun_with_the_work_folder_swapped_in():
         "mail", "world-model", "train", "--demos", "/b.hdf5", "--out", "/w/tiny.pt",
         "--steps", "3000", "--seed", "0"]
     assert _with("mail train --stage all", demos="/b.hdf5")[-2:] == ["--demos", "/b.hdf5"]
+    # Several demonstrations files (one per suite): every --demos is replaced, in order.
+    two = "mail train --demos /a.hdf5 --demos /l.hdf5 --stage all"
+    assert _with(two, demos=["/w/a.hdf5", "/w/l.hdf5"]) == [
+        "mail", "train", "--demos", "/w/a.hdf5", "--demos", "/w/l.hdf5", "--stage", "all"]

@@ -35,7 +35,7 @@ import time
 import urllib.parse
 import zlib
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
@@ -394,6 +394,11 @@ class ResultsStore:
         row = self._db.execute("SELECT value FROM meta WHERE key='suite'").fetchone()
         return row[0] if row else None
 
+    @_guarded
+    def arm_identities(self) -> dict[str, tuple[str, str | None]]:
+        """arm → (definition digest, policy weights identity)."""
+        return {n: (d, w) for n, d, w in self._db.execute("SELECT name, digest, weights FROM arms")}
+
     # -- rollouts ----------------------------------------------------------------------
     @_guarded
     def write(self, record: RolloutRecord, *, fault: str = "", actions: np.ndarray | None = None,
@@ -539,6 +544,50 @@ class _Tx:
 
     def __exit__(self, exc_type, *_):
         self.db.execute("ROLLBACK" if exc_type else "COMMIT")
+
+
+class PooledStores:
+    """Several stores read as one suite (e.g. ``embedded`` and ``embedded-long``, one store
+    each): their tasks side by side, scored and bootstrapped together (eq. 2 pools tasks).
+
+    Raises:
+        StoreError: two stores hold the same task, or the same arm name under another
+            definition or other policy weights (their rollouts are not one arm).
+    """
+
+    def __init__(self, stores: Sequence["ResultsStore"]):
+        self.stores = list(stores)
+        self.path = self.stores[0].path
+        owner: dict[str, Path] = {}
+        for st in self.stores:
+            for task in st.suite_info():
+                if task in owner:
+                    raise StoreError(f"task {task!r} is in both {owner[task]} and {st.path}: "
+                                     f"pooled stores must hold different tasks")
+                owner[task] = st.path
+        first: dict[str, tuple] = {}
+        for st in self.stores:
+            for arm, (digest, weights) in st.arm_identities().items():
+                d0, w0, where = first.setdefault(arm, (digest, weights, st.path))
+                if d0 != digest or (w0 and weights and w0 != weights):
+                    raise StoreError(f"arm {arm!r} differs between {where} and {st.path} "
+                                     f"(another definition or policy weights): rename one")
+
+    # In one store's order (by arm, then task: each task is in one store), so the bootstrap
+    # draws what it would draw from a single store holding every task.
+    def suite_info(self) -> dict[str, dict]:
+        return dict(sorted((t, i) for st in self.stores for t, i in st.suite_info().items()))
+
+    def rollouts(self, arms: list[str] | None = None) -> list[RolloutRecord]:
+        return sorted((r for st in self.stores for r in st.rollouts(arms)),
+                      key=lambda r: (r.arm, r.task))
+
+    def aux_rollouts(self, arms: list[str] | None = None) -> list[tuple[str, RolloutRecord]]:
+        return sorted((p for st in self.stores for p in st.aux_rollouts(arms)),
+                      key=lambda p: (p[1].arm, p[1].task))
+
+    def runs(self) -> list[dict]:
+        return [r for st in self.stores for r in st.runs()]
 
 
 def _hash_json(obj: Any) -> str:

@@ -1,6 +1,7 @@
-"""``mail report STORE [--arms …] [--base ARM] [--format md|html|latex|csv|parquet]``.
+"""``mail report STORE [STORE …] [--arms …] [--base ARM] [--format md|html|latex|csv|parquet]``.
 
 Scores a results store (eq. 2), bootstraps intervals (Table 8) and prints the paper's tables.
+Several stores (one per suite, e.g. ``embedded`` and ``embedded-long``) are scored as one suite.
 ``csv`` / ``parquet`` export the raw rollouts instead, in a form ``mail import`` reads back.
 """
 
@@ -15,7 +16,9 @@ FORMATS = ("md", "html", "latex", "csv", "parquet")
 
 def add_parser(sub) -> None:
     p = sub.add_parser("report", help="score a results store and print the paper's tables")
-    p.add_argument("store", help="results store (SQLite file written by `mail run`)")
+    p.add_argument("store", nargs="+",
+                   help="results store (SQLite file written by `mail run`); several stores "
+                        "with different tasks are pooled into one suite")
     p.add_argument("--arms", nargs="+", metavar="ARM",
                    help="arms to report, in this order (default: all in the store)")
     p.add_argument("--base", metavar="ARM",
@@ -103,7 +106,17 @@ def run(args) -> int:
     if args.resamples < 0:
         raise SystemExit(f"mail report: --resamples must be ≥ 0 (0 skips the intervals), got "
                          f"{args.resamples}")
-    store = open_store(args.store)
+    stores = [open_store(p) for p in args.store]
+    if len(stores) > 1:
+        from ..bench.store import PooledStores, StoreError
+
+        try:
+            store = PooledStores(stores)
+        except StoreError as e:
+            raise SystemExit(f"mail report: {e}") from None
+    else:
+        store = stores[0]
+    args.store = args.store[0]   # names the html page and the figure cache
     records = store.rollouts()  # all arms: an unknown --arms name is reported against them
     aux = store.aux_rollouts()  # auxiliary and smoke rollouts: shown apart, never scored
     if args.run_seed is not None:

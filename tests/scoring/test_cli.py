@@ -103,6 +103,49 @@ def test_report_errors(store_path, argv, match):
     assert re.search(match, str(e.value.code))
 
 
+def _split_by_task(store_path, tmp_path, weights=None):
+    """store_path's rollouts written into one store per task, as one `mail run` per suite."""
+    arms = parse_arms([{"name": n, "policy": {"name": "toy-servo"}} for n in ("mint", "base")])
+    with ResultsStore(store_path, readonly=True) as whole:
+        recs = whole.rollouts()
+    paths = []
+    for task in INFO:
+        path = tmp_path / f"{task}.sqlite"
+        with ResultsStore(path) as store:
+            run = store.begin_run(suite=task.lower(), suite_info={task: INFO[task]},
+                                  scene_hashes={}, arms=arms, config={"seed": 0},
+                                  plugins={"builtins": {}}, git_revision=None)
+            for r in recs:
+                if r.task == task:
+                    assert store.write(r, run_id=run)
+            if weights and task == "Door":
+                store._check_weights("mint", weights)
+        paths.append(str(path))
+    return paths
+
+
+def test_report_pools_stores_of_different_suites(store_path, tmp_path, capsys):
+    # Eq. 2 averages over tasks: two stores with one task each (e.g. embedded and
+    # embedded-long) report exactly what one store holding both tasks reports.
+    assert main(["report", str(store_path), "--resamples", "200"]) == 0
+    whole = capsys.readouterr().out
+    assert main(["report", *_split_by_task(store_path, tmp_path), "--resamples", "200"]) == 0
+    assert capsys.readouterr().out == whole and "| **0.962*** |" in whole
+
+
+def test_report_refuses_to_pool_the_same_task_or_another_policy(store_path, tmp_path):
+    with pytest.raises(SystemExit, match=r"task 'PickPlaceCan' is in both"):
+        main(["report", str(store_path), _split_by_task(store_path, tmp_path)[0]])
+    for f in tmp_path.glob("*.sqlite*"):
+        if f.name.startswith(("PickPlaceCan", "Door")):
+            f.unlink()
+    a, b = _split_by_task(store_path, tmp_path, weights="ab" * 32)
+    with ResultsStore(a) as store:
+        store._check_weights("mint", "cd" * 32)
+    with pytest.raises(SystemExit, match=r"arm 'mint' differs between .* rename one"):
+        main(["report", a, b])
+
+
 def test_report_missing_store(tmp_path):
     with pytest.raises(SystemExit, match="no results store at .*nope.sqlite"):
         main(["report", str(tmp_path / "nope.sqlite")])

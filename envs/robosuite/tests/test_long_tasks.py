@@ -14,11 +14,11 @@ from mail_robosuite.scenes import SceneStore
 from mail_robosuite.suites import EmbeddedLongSuite, load_suite_data
 from mail_sdk.types import Role
 
-# Completion steps of the scripted expert on the 100 training scenes (closed loop, one action
-# per query; 94 solved): `python -m mail_robosuite.expert_eval --suite embedded-long --split
-# train --chunk 1 --interval 1`, see envs/robosuite/README.md.
-SHORTEST = {"NutAssemblySquare": 117}
-LONGEST = {"NutAssemblySquare": 191}
+# Completion steps of the scripted expert on the training scenes (closed loop, one action per
+# query; 100 of 100 solved): the noise-free episodes of `mail record-demos --suite
+# embedded-long`, see envs/robosuite/README.md.
+SHORTEST = {"NutAssemblySquare": 122}
+LONGEST = {"NutAssemblySquare": 156}
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +39,7 @@ def test_shape_and_horizons_written_down(long_suite):
         assert t.expert and t.category in d.categories
         # the horizon leaves room for a slower policy than the expert
         assert t.horizon >= 1.5 * LONGEST[t.name]
-    assert d.task("NutAssemblySquare").placement["SquareNutSampler"].x_range == (-0.17, -0.05)
+    assert d.task("NutAssemblySquare").placement["SquareNutSampler"].x_range == (-0.15, -0.07)
 
 
 def test_even_the_shortest_completion_outlasts_tenancy_and_generation_cap(long_suite):

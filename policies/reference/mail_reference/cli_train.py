@@ -16,8 +16,11 @@ from pathlib import Path
 def add_parser(sub) -> None:
     p = sub.add_parser("train", help="train the reference policy (base, clean-ft, mvft)")
     p.add_argument("--stage", choices=["base", "clean-ft", "mvft", "all"], default="all")
-    p.add_argument("--demos", help="HDF5 from `mail record-demos` (default: the suite's cache file)")
-    p.add_argument("--suite", default="embedded")
+    p.add_argument("--demos", action="append",
+                   help="HDF5 from `mail record-demos`; repeat to train on several files, e.g. "
+                        "one per suite (default: --suite's cache file)")
+    p.add_argument("--suite", default="embedded",
+                   help="suite of the default --demos and of files that do not name theirs")
     p.add_argument("--tasks", help="comma-separated tasks (default: all in the file)")
     p.add_argument("--cameras", default="robot0_eye_in_hand,agentview",
                    help="cameras the policy uses, in input order (roles from the suite)")
@@ -39,20 +42,17 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from . import CHECKPOINT_DIR
     from .data import train_data_from_demos
-    from .demos import dataset_digest, default_path
+    from .demos import default_path, provenance
     from .train import TrainConfig, train
 
-    demos = Path(args.demos) if args.demos else default_path(args.suite)
+    demos = [Path(d) for d in args.demos] if args.demos else [default_path(args.suite)]
     out = Path(args.out) if args.out else CHECKPOINT_DIR
     cameras = tuple(args.cameras.split(","))
     tasks = tuple(args.tasks.split(",")) if args.tasks else None
-    data = train_data_from_demos(demos, args.suite, cameras, tasks)
+    data = train_data_from_demos(demos, cameras, tasks, suite=args.suite)
     command = "mail " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    record = {"command": command, "demos": str(demos), "demos_sha256": dataset_digest(demos),
-              "cameras": list(cameras), "tasks": sorted(set(tasks or ())) or "all"}
-    made = demos.with_suffix(".json")  # `mail record-demos` writes how the file was made beside it
-    if made.is_file():
-        record["demonstrations"] = json.loads(made.read_text())
+    record = {"command": command, "demos": provenance(demos), "cameras": list(cameras),
+              "tasks": sorted(set(tasks or ())) or "all"}
     stages = ["base", "clean-ft", "mvft"] if args.stage == "all" else [args.stage]
     init = args.init
     for stage in stages:

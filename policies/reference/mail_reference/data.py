@@ -5,21 +5,32 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
-from .demos import load_demos
+from .demos import contents, load_demos
 from .train import TrainData
 
 
-def train_data_from_demos(path: str | Path, suite: str, cameras: Sequence[str],
-                          tasks: Sequence[str] | None = None, vocab: int = 512) -> TrainData:
-    """Load ``cameras`` of every episode; roles come from the suite's task data.
+def train_data_from_demos(paths: Sequence[str | Path], cameras: Sequence[str],
+                          tasks: Sequence[str] | None = None, vocab: int = 512,
+                          suite: str = "embedded") -> TrainData:
+    """Load ``cameras`` of every episode of ``paths``, in file order; roles come from the task
+    data of the suite each file was recorded on (``suite`` for a file that does not say).
 
     Raises:
-        ValueError: a camera has different roles in different tasks, or is missing.
+        ValueError: a camera has different roles in different tasks, or is missing; a task is
+            in none of the files.
     """
     from mail_sdk.plugins import make_suite
 
-    specs = {t.name: t for t in make_suite(suite).tasks}
-    episodes = load_demos(path, tasks=tasks, cameras=cameras)
+    specs, episodes = {}, []
+    for path in paths:
+        recorded_on, held = contents(path)
+        specs.update({t.name: t for t in make_suite(recorded_on or suite).tasks})
+        episodes += load_demos(path, cameras=cameras,
+                               tasks=[t for t in tasks if t in held] if tasks else None)
+    absent = sorted(set(tasks or ()) - {e.task for e in episodes})
+    if absent:
+        raise ValueError(f"demonstrations {', '.join(map(str, paths))}: no episodes of "
+                         f"task(s) {absent}")
     roles: dict[str, str] = {}
     for task in sorted({e.task for e in episodes}):
         have = {c.name: c.role for c in specs[task].cameras}

@@ -37,7 +37,7 @@ from pydantic import Field
 from mail_sdk.types import Frame, FrozenModel, Observation, Provenance
 
 __all__ = ["DemoConfig", "DemoEpisode", "record_episode", "record", "write_hdf5", "load_demos",
-           "dataset_digest", "default_path"]
+           "dataset_digest", "default_path", "contents", "provenance"]
 
 
 def default_path(suite: str) -> Path:
@@ -315,3 +315,26 @@ def dataset_digest(path: str | Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def contents(path: str | Path) -> tuple[str | None, tuple[str, ...]]:
+    """The suite ``path`` was recorded on (its ``env_args``; None if it does not say) and the
+    tasks it holds, without reading any frame."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        raw = f["data"].attrs.get("env_args") if "data" in f else None
+        tasks = tuple(f["mask"]) if "mask" in f else ()
+    return (json.loads(raw).get("suite") if raw else None), tasks
+
+
+def provenance(paths: Sequence[str | Path]) -> list[dict[str, Any]]:
+    """What a checkpoint records about each demonstrations file it was trained on: path,
+    sha256, and how ``mail record-demos`` made it (the JSON it writes beside the file), so
+    ``scripts/checkpoints.py reproduce`` can record it again."""
+    out = []
+    for path in map(Path, paths):
+        made = path.with_suffix(".json")
+        out.append({"path": str(path), "sha256": dataset_digest(path),
+                    "recorded": json.loads(made.read_text()) if made.is_file() else None})
+    return out

@@ -22,7 +22,8 @@ def test_shipped_checkpoints_match_their_records(manager):
         policy = make_policy("reference", checkpoint=name)
         assert weights_digest(policy.model) == rec["weights_digest"], name
         assert rec["stage"] == name and rec["command"].startswith("mail train")
-        assert len(rec["demos_sha256"]) == 64 and "seed" in rec["train_config"]
+        assert all(len(d["sha256"]) == 64 and d["recorded"]["command"] for d in rec["demos"])
+        assert "seed" in rec["train_config"]
         assert all(r.ok for r in check_policy(policy)), name
         check_mask_invariance(policy)
     assert total <= 25 * 2 ** 20  # issue: ≤ 25 MB together
@@ -31,5 +32,5 @@ def test_shipped_checkpoints_match_their_records(manager):
         assert recs[ft]["init_weights_digest"] == recs["base"]["weights_digest"]
     a, b = dict(recs["clean-ft"]["train_config"]), dict(recs["mvft"]["train_config"])
     assert a.pop("stage") == "clean-ft" and b.pop("stage") == "mvft"
-    assert a == b and recs["clean-ft"]["demos_sha256"] == recs["mvft"]["demos_sha256"]
+    assert a == b and recs["clean-ft"]["demos"] == recs["mvft"]["demos"]
     assert recs["clean-ft"]["masked_fraction"] == 0.0 < recs["mvft"]["masked_fraction"]

@@ -100,33 +100,45 @@ def test_chunk_targets_pad_with_last_action():
     assert idx[5].tolist() == [5, 6, 7, 8]
 
 
-def test_mail_train_all_stages_records_provenance(tmp_path):
-    # `mail train --stage all` on a tiny robomimic-style file: three checkpoints, the JSON
-    # beside each names the command, the data hash and seeds; both FTs start from base.
-    import json
-
-    from mail_sdk.cli import main
+def _demo_file(path, task, instruction, n, seed, suite=None):
     from mail_reference.demos import DemoEpisode, write_hdf5
 
-    rng = np.random.default_rng(0)
-    eps = [DemoEpisode(task="Lift", instruction="lift the red cube", scene_index=i, scene_seed=i,
+    rng = np.random.default_rng(seed)
+    eps = [DemoEpisode(task=task, instruction=instruction, scene_index=i, scene_seed=i,
                        success=True,
                        images={c: rng.integers(0, 256, (6, 64, 64, 3), dtype=np.uint8)
                                for c in ("robot0_eye_in_hand", "agentview")},
                        proprio=rng.normal(size=(6, 9)), actions=rng.uniform(-1, 1, (6, 7)))
-           for i in range(3)]
-    demos = write_hdf5(tmp_path / "d.hdf5", eps, {})
+           for i in range(n)]
+    return write_hdf5(path, eps, {"suite": suite} if suite else {})
+
+
+def test_mail_train_all_stages_records_provenance(tmp_path):
+    # `mail train --stage all` on two robomimic-style files (one per suite, as the shipped
+    # checkpoints are made): three checkpoints, the JSON beside each names the command and,
+    # per file, its sha256 and how it was recorded; both FTs start from base.
+    import json
+
+    from mail_sdk.cli import main
+    from mail_reference.demos import dataset_digest
+
+    demos = _demo_file(tmp_path / "d.hdf5", "Lift", "lift the red cube", 3, 0)
+    long = _demo_file(tmp_path / "long.hdf5", "NutAssemblySquare",
+                      "put the square nut on the square peg", 2, 1, suite="embedded-long")
     made = {"command": "mail record-demos --episodes 3", "digest": "x"}  # what `mail record-demos` writes
     (tmp_path / "d.json").write_text(json.dumps(made))
-    rc = main(["train", "--stage", "all", "--demos", str(demos), "--steps", "3", "--ft-steps", "2",
-               "--batch-size", "4", "--threads", "1", "--out", str(tmp_path / "ck")])
+    rc = main(["train", "--stage", "all", "--demos", str(demos), "--demos", str(long),
+               "--steps", "3", "--ft-steps", "2", "--batch-size", "4", "--threads", "1",
+               "--out", str(tmp_path / "ck")])
     assert rc == 0
     recs = {s: json.loads((tmp_path / "ck" / f"{s}.json").read_text())
             for s in ("base", "clean-ft", "mvft")}
     assert recs["clean-ft"]["init_weights_digest"] == recs["base"]["weights_digest"]
     assert recs["mvft"]["init_weights_digest"] == recs["base"]["weights_digest"]
     for r in recs.values():
-        assert r["demos_sha256"] and r["command"].startswith("mail ") and r["cameras"] == [
+        assert r["command"].startswith("mail ") and r["cameras"] == [
             "robot0_eye_in_hand", "agentview"]
-        assert r["demonstrations"] == made
+        assert [d["sha256"] for d in r["demos"]] == [dataset_digest(demos), dataset_digest(long)]
+        assert [d["recorded"] for d in r["demos"]] == [made, None]
+    assert recs["base"]["n_episodes"] == 5   # both files' episodes
     assert recs["mvft"]["train_config"]["steps"] == recs["clean-ft"]["train_config"]["steps"] == 2

@@ -20,8 +20,9 @@ def add_parser(sub) -> None:
                        description=__doc__.split("\n\n", 1)[1])
     cmd = p.add_subparsers(dest="world_model_command", required=True)
     t = cmd.add_parser("train", help="train on demonstrations; write checkpoint + manifest")
-    t.add_argument("--demos", help="HDF5 from `mail record-demos` (default: the suite's cache "
-                                   "file, as for `mail train`)")
+    t.add_argument("--demos", action="append",
+                   help="HDF5 from `mail record-demos`, repeatable (default: the suite's cache "
+                        "file, as for `mail train`)")
     t.add_argument("--suite", default="embedded", help="suite of the default --demos")
     t.add_argument("--out", help="checkpoint path (default: the shipped checkpoint)")
     t.add_argument("--tasks", help="comma-separated tasks (default: all in the file)")
@@ -31,7 +32,7 @@ def add_parser(sub) -> None:
     t.add_argument("--seed", type=int, default=0)
     t.set_defaults(func=run_train)
     e = cmd.add_parser("eval", help="held-out PSNR of a checkpoint")
-    e.add_argument("--demos", required=True)
+    e.add_argument("--demos", required=True, action="append", help="repeatable")
     e.add_argument("--checkpoint", help="default: the shipped checkpoint")
     e.add_argument("--all", action="store_true",
                    help="every episode of the file, not only the checkpoint's held-out split")
@@ -41,28 +42,27 @@ def add_parser(sub) -> None:
 
 def run_train(args) -> int:
     import torch
-    from mail_reference.demos import dataset_digest, default_path
+    from mail_reference.demos import default_path, provenance
 
     from .tiny import SHIPPED_CHECKPOINT, TinyTrainConfig, from_demos, train
 
-    demos = Path(args.demos) if args.demos else default_path(args.suite)
+    demos = [Path(d) for d in args.demos] if args.demos else [default_path(args.suite)]
     out = Path(args.out) if args.out else SHIPPED_CHECKPOINT
     tasks = args.tasks.split(",") if args.tasks else None
     episodes, groups = from_demos(demos, tasks)
     cfg = TinyTrainConfig(steps=args.steps, threads=args.threads, seed=args.seed)
     ckpt = train(episodes, cfg, out, groups=groups)
-    recorded = demos.with_suffix(".json")   # `mail record-demos` writes how it was made there
     manifest = {
         "checkpoint": out.name,
         "checkpoint_sha256": hashlib.sha256(out.read_bytes()).hexdigest(),
         # Every option spelled out, so the line re-runs as it was meant wherever it is read.
-        "command": shlex.join(["mail", "world-model", "train", "--demos", str(demos),
+        "command": shlex.join(["mail", "world-model", "train",
+                               *[a for d in demos for a in ("--demos", str(d))],
                                "--out", str(out), "--steps", str(cfg.steps),
                                "--threads", str(cfg.threads), "--seed", str(cfg.seed)]
                               + (["--tasks", args.tasks] if args.tasks else [])),
         "seed": cfg.seed, "steps": cfg.steps, "threads": cfg.threads, "torch": torch.__version__,
-        "demos": {"path": str(demos), "sha256": dataset_digest(demos),
-                  "recorded": json.loads(recorded.read_text()) if recorded.is_file() else None},
+        "demos": provenance(demos),
         "tasks": sorted(set(groups)),
         "data_digest": ckpt["data_digest"], "weights_digest": ckpt["weights_digest"],
         "views": ckpt["views"], "wrist_slots": ckpt["wrist_slots"], "train": cfg.model_dump(),

@@ -130,7 +130,8 @@ def test_mail_world_model_train_writes_a_manifest_that_reproduces(manager, tmp_p
     assert mail_main(cmd) == 0
     m = json.loads((tmp_path / "w.json").read_text())
     assert m["seed"] == 2 and m["steps"] == 3 and m["threads"] == 1
-    assert m["demos"]["sha256"] == dataset_digest(demos) and len(m["data_digest"]) == 64
+    assert [d["sha256"] for d in m["demos"]] == [dataset_digest(demos)]
+    assert len(m["data_digest"]) == 64
     assert m["checkpoint_sha256"] == __import__("hashlib").sha256(
         (tmp_path / "w.pt").read_bytes()).hexdigest()
     (tmp_path / "w.pt").unlink()
