@@ -557,7 +557,6 @@ class PooledStores:
 
     def __init__(self, stores: Sequence["ResultsStore"]):
         self.stores = list(stores)
-        self.path = self.stores[0].path
         owner: dict[str, Path] = {}
         for st in self.stores:
             for task in st.suite_info():

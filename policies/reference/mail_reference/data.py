@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
-from .demos import contents, load_demos
+from .demos import contents, load_files
 from .train import TrainData
 
 
@@ -21,16 +21,8 @@ def train_data_from_demos(paths: Sequence[str | Path], cameras: Sequence[str],
     """
     from mail_sdk.plugins import make_suite
 
-    specs, episodes = {}, []
-    for path in paths:
-        recorded_on, held = contents(path)
-        specs.update({t.name: t for t in make_suite(recorded_on or suite).tasks})
-        episodes += load_demos(path, cameras=cameras,
-                               tasks=[t for t in tasks if t in held] if tasks else None)
-    absent = sorted(set(tasks or ()) - {e.task for e in episodes})
-    if absent:
-        raise ValueError(f"demonstrations {', '.join(map(str, paths))}: no episodes of "
-                         f"task(s) {absent}")
+    specs = {t.name: t for p in paths for t in make_suite(contents(p)[0] or suite).tasks}
+    episodes = load_files(paths, tasks=tasks, cameras=cameras)
     roles: dict[str, str] = {}
     for task in sorted({e.task for e in episodes}):
         have = {c.name: c.role for c in specs[task].cameras}

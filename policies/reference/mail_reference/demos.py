@@ -37,7 +37,7 @@ from pydantic import Field
 from mail_sdk.types import Frame, FrozenModel, Observation, Provenance
 
 __all__ = ["DemoConfig", "DemoEpisode", "record_episode", "record", "write_hdf5", "load_demos",
-           "dataset_digest", "default_path", "contents", "provenance"]
+           "load_files", "dataset_digest", "default_path", "contents", "provenance"]
 
 
 def default_path(suite: str) -> Path:
@@ -326,6 +326,24 @@ def contents(path: str | Path) -> tuple[str | None, tuple[str, ...]]:
         raw = f["data"].attrs.get("env_args") if "data" in f else None
         tasks = tuple(f["mask"]) if "mask" in f else ()
     return (json.loads(raw).get("suite") if raw else None), tasks
+
+
+def load_files(paths: Sequence[str | Path], tasks: Sequence[str] | None = None,
+               cameras: Sequence[str] | None = None) -> list[DemoEpisode]:
+    """:func:`load_demos` over several files (e.g. one per suite), in file order; each file
+    is asked only for the requested tasks it holds.
+
+    Raises:
+        ValueError: a requested task is in none of the files (as load_demos' other errors).
+    """
+    out = [e for p in paths
+           for e in load_demos(p, cameras=cameras,
+                               tasks=[t for t in tasks if t in contents(p)[1]] if tasks else None)]
+    absent = sorted(set(tasks or ()) - {e.task for e in out})
+    if absent:
+        raise ValueError(f"demonstrations {', '.join(map(str, paths))}: no episodes of "
+                         f"task(s) {absent}")
+    return out
 
 
 def provenance(paths: Sequence[str | Path]) -> list[dict[str, Any]]:

@@ -560,15 +560,8 @@ def from_demos(paths: str | Path | Sequence[str | Path], tasks: Sequence[str] | 
                ) -> tuple[list[Episode], list[str]]:
     """Episodes and their tasks from reference demonstrations (``mail_reference.demos``), in
     file order."""
-    from mail_reference.demos import contents, load_demos
+    from mail_reference.demos import load_files
 
-    paths = [paths] if isinstance(paths, (str, Path)) else list(paths)
-    demos = [d for p in paths
-             for d in load_demos(p, tasks=[t for t in tasks if t in contents(p)[1]]
-                                 if tasks else None)]
-    absent = sorted(set(tasks or ()) - {d.task for d in demos})
-    if absent:
-        raise ValueError(f"demonstrations {', '.join(map(str, paths))}: no episodes of "
-                         f"task(s) {absent}")
+    demos = load_files([paths] if isinstance(paths, (str, Path)) else list(paths), tasks)
     return ([Episode(images=dict(d.images), proprio=np.asarray(d.proprio),
                      actions=np.asarray(d.actions)) for d in demos], [d.task for d in demos])
