@@ -322,6 +322,9 @@ def contents(path: str | Path) -> tuple[str | None, tuple[str, ...]]:
     tasks it holds, without reading any frame."""
     import h5py
 
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"demonstrations {path}: no such file; record them with "
+                                f"`mail record-demos --out {path}`")
     with h5py.File(path, "r") as f:
         raw = f["data"].attrs.get("env_args") if "data" in f else None
         tasks = tuple(f["mask"]) if "mask" in f else ()

@@ -141,4 +141,8 @@ def test_mail_train_all_stages_records_provenance(tmp_path):
         assert [d["sha256"] for d in r["demos"]] == [dataset_digest(demos), dataset_digest(long)]
         assert [d["recorded"] for d in r["demos"]] == [made, None]
     assert recs["base"]["n_episodes"] == 5   # both files' episodes
+    with pytest.raises(FileNotFoundError, match=r"demonstrations .*nope.hdf5: no such file"):
+        main(["train", "--demos", str(demos), "--demos", str(tmp_path / "nope.hdf5"),
+              "--out", str(tmp_path / "ck2")])
+    assert not (tmp_path / "ck2").exists()   # nothing written
     assert recs["mvft"]["train_config"]["steps"] == recs["clean-ft"]["train_config"]["steps"] == 2
