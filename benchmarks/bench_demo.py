@@ -1,15 +1,15 @@
-"""`mail demo --full` before / after the lean physics step and prefix forks, in one run.
+"""`mail demo --full` before / after the lean physics step, frustum culling and prefix forks.
 
     python benchmarks/bench_demo.py [--scenes N] [--tasks Lift,Door] [--workers 2]
 
 Runs the demo's protocol (the packaged four arms, every bench scene of every embedded task;
 ``--scenes`` for the first N only) twice, each through ``mail run`` in its own process:
 
-* before — robosuite's control stack at every physics substep (``MAIL_LEAN_PHYSICS=0``) and
-  every fault rollout replayed from step 0 (``--audit-replay 1``): what `mail demo` did
-  before this release;
-* after — the defaults: lean substeps, fault rollouts forked from the healthy prefix with a
-  10 % replay audit.
+* before — robosuite's control stack at every physics substep (``MAIL_LEAN_PHYSICS=0``), every
+  geom drawn by every camera (``MAIL_FRUSTUM_CULL=0``) and every fault rollout replayed from
+  step 0 (``--audit-replay 1``): what `mail demo` did before this release;
+* after — the defaults: lean substeps, frustum culling, fault rollouts forked from the
+  healthy prefix with a 10 % replay audit.
 
 Then it compares the two stores: the scores `mail report` prints (every per-task, per-category
 and S_MAIL value), every rollout's outcome, executed actions and audit trace, and the work
@@ -37,7 +37,8 @@ from mail_sdk.bench.store import ResultsStore  # noqa: E402
 from mail_sdk.cli.demo import arms_file  # noqa: E402
 from mail_sdk.scoring import collect_outcomes, score  # noqa: E402
 
-SIDES = {"before": ({"MAIL_LEAN_PHYSICS": "0"}, ["--audit-replay", "1"]), "after": ({}, [])}
+SIDES = {"before": ({"MAIL_LEAN_PHYSICS": "0", "MAIL_FRUSTUM_CULL": "0"}, ["--audit-replay", "1"]),
+         "after": ({}, [])}
 
 
 def run_side(label: str, store: Path, args) -> float:

@@ -7,8 +7,8 @@ by step (medians), so the ratios hold on a machine whose load drifts:
 
 * physics: ``env.step`` alone (robosuite's controller + 25 MuJoCo substeps + one forward);
 * render per camera: ``env.render([camera])`` with the fast settings (image-sized buffer, no
-  multisampling, no shadows or reflections — the default) and with robosuite's defaults
-  (640×480 buffer, 4× MSAA, shadows, reflections);
+  multisampling, no shadows or reflections, frustum culling — the default), the same without
+  culling, and with robosuite's defaults (640×480 buffer, 4× MSAA, shadows, reflections);
 * a full step with every camera rendered, both ways, and robosuite's own ``env.step`` with
   camera observations for reference.
 
@@ -69,6 +69,9 @@ def measure(task: str, steps: int, size: int) -> dict[str, dict[str, float]]:
         add("physics", _timed(lambda: fast.step(a)))
         for c in cams:
             add(f"fast/{c}", _timed(lambda: fast.render([c])))
+            fast._renderer.cull = False  # the same fast settings, every geom drawn
+            add(f"unculled/{c}", _timed(lambda: fast.render([c])))
+            fast._renderer.cull = True
         add("fast/all", _timed(lambda: fast.render(cams)))
         add("physics", _timed(lambda: slow.step(a)))
         for c in cams:
@@ -96,10 +99,10 @@ def main(argv: list[str] | None = None) -> int:
           f"MUJOCO_GL={os.environ['MUJOCO_GL']}")
     print(f"  physics only (env.step)        {phys:7.1f} ms")
     print(f"  {'render one camera':28s} {'fast ms':>8s} {'default ms':>11s} {'fast/physics':>13s} "
-          f"{'default/fast':>13s}")
+          f"{'default/fast':>13s} {'unculled/fast':>14s}")
     for c in cams:
-        f, d = m[f"fast/{c}"], m[f"default/{c}"]
-        print(f"  {c:28s} {f:8.1f} {d:11.1f} {f / phys:13.2f} {d / f:13.2f}")
+        f, d, u = m[f"fast/{c}"], m[f"default/{c}"], m[f"unculled/{c}"]
+        print(f"  {c:28s} {f:8.1f} {d:11.1f} {f / phys:13.2f} {d / f:13.2f} {u / f:14.2f}")
     n = len(cams)
     fast_step, slow_step = phys + m["fast/all"], phys + m["default/all"]
     print(f"  step + {n} cameras, fast         {fast_step:7.1f} ms "

@@ -131,6 +131,19 @@ def test_downsample_is_block_mean_and_tokens_are_stable():
     assert np.array_equal(t, instruction_tokens("lift THE cube!", 512)) and (t[3:] == -1).all()
 
 
+@pytest.mark.parametrize("shape,size", [((128, 128, 3), 64), ((256, 256, 3), 64),
+                                        ((96, 128, 3), 32), ((512, 512, 3), 16)])
+def test_downsample_equals_the_block_mean_rounded_half_up(shape, size):
+    """Every pixel is round-half-up of its block's mean, whatever the factors (2×2 … 32×32,
+    the last beyond 16-bit sums) — the recorder and the policy must agree bit for bit."""
+    rng = np.random.default_rng(size)
+    for img in (rng.integers(0, 256, shape, dtype=np.uint8), np.full(shape, 255, np.uint8)):
+        fh, fw = shape[0] // size, shape[1] // size
+        blocks = img.reshape(size, fh, size, fw, 3).astype(np.float64)
+        want = np.floor(blocks.mean(axis=(1, 3)) + 0.5).astype(np.uint8)
+        assert np.array_equal(downsample(img, size), want)
+
+
 def test_act_batch_equals_each_rollouts_own_act_bit_for_bit(manager):
     """mail_sdk.Batched: queries of several rollouts (own instance: seed, instruction; own
     cameras lost) in batches of any size and order give each rollout's unbatched chunks."""
