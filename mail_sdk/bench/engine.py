@@ -428,10 +428,10 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
         trace = Trace(**{k: list(v) for k, v in fork.trace.to_json().items()})
         last = {n: f.pixels for n, f in fork.history[-1].frames.items() if f.pixels is not None}
         executed = actions[fork.trace.query_steps[-1]:]  # since the last query
-        if fork.chunk is not None:
-            queue, answered = fork.chunk, t
-        elif path is not None and fork.path is not None:  # the fault query at T_f: the
-            path = list(fork.path)  # motion since the previous query, as a replay has it
+        if fork.chunk is not None:  # the rest of the chunk of the query before the fork
+            queue, answered = fork.chunk, fork.trace.query_steps[-1]
+        if path is not None and fork.path is not None:  # the motion since the last query
+            path = list(fork.path)  # (before T_f's own query if there is one), as a replay has it
     trace.step_state.append(env.state_digest() if fork else initial)  # restored: audited
     if keeping:
         prefix.policy, prefix.history = policy.snapshot(), router.keeps_history
@@ -538,6 +538,12 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
         if path is not None:
             path.append(np.asarray(env.proprio(), dtype=np.float64))
         t += 1
+        if keeping and prefix.points and t not in plan_set:  # a fork can start here (forks.py)
+            f0 = time.perf_counter()
+            prefix.points[-1].after.append(env.snapshot())
+            if path is not None:
+                prefix.points[-1].path.append(path[-1])
+            timings["fork_s"] += time.perf_counter() - f0
         if t <= record_steps:
             trace.step_state.append(env.state_digest())
         at[0] = f"env.success at step {t}"

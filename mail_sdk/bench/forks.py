@@ -5,11 +5,13 @@ frozen state, same policy seed, same frames, same actions (the paired design, §
 simulating that prefix again is wasted work (19–28 % of an arm's simulated steps). While the
 healthy rollout runs, the engine keeps a ``ForkPoint`` at every query q (control step t_q): the
 env's snapshot at t_q, the policy's state once it has answered q, the executed part of the chunk
-it returned and the observation delivered (the real frames a predictor's history needs). A fault
-rollout with onset T_f starts from the last query with t_q ≤ T_f (``fork_at``): it restores env
-and policy, steps the few stored actions up to T_f and goes on exactly as a replay from step 0
-would: outcomes, executed actions and digests are bit-identical (``tests/bench/test_forks.py``,
-every cell on the embedded suite).
+it returned, the observation delivered (the real frames a predictor's history needs), and the
+env's snapshot after each step of that chunk (T_f is a fraction of T_healthy, unknown until the
+healthy rollout ends, and a snapshot costs ~5 % of a step where the steps it saves are ~3.5 per
+fault rollout). A fault rollout with onset T_f starts from the last query with t_q ≤ T_f
+(``fork_at``): it restores env and policy at T_f itself, with the rest of the chunk in flight,
+and goes on exactly as a replay from step 0 would: outcomes, executed actions and digests are
+bit-identical (``tests/bench/test_forks.py``, every cell on the embedded suite).
 
 A fault rollout replays from step 0 instead, and its record says why (``stats["fork"]``), when
 the env or the policy does not declare ``Forkable`` (a remote policy server with its own RNG),
@@ -61,6 +63,10 @@ class ForkPoint:
         policy: the policy's state after it answered q.
         chunk: the executed part of the chunk it returned, shape (min(interval, h), action_dim).
         observation: what the cameras delivered at q (every camera: a healthy rollout).
+        after: the env's snapshot after each step of the chunk up to the next query
+            (``after[k - 1]``: at step t_q + k).
+        path: the proprio after each of those steps (routers that keep history only: the
+            motion budgets' path since the query).
     """
 
     step: int
@@ -68,6 +74,8 @@ class ForkPoint:
     policy: bytes
     chunk: np.ndarray
     observation: Observation
+    after: list[bytes] = field(default_factory=list)
+    path: list[np.ndarray] = field(default_factory=list)
 
 
 @dataclass
@@ -93,9 +101,10 @@ class Fork:
     """Where a fault rollout starts: the healthy rollout at control step ``step``.
 
     The engine restores ``env`` and ``policy``, gives the router ``history`` and continues at
-    ``step`` with ``query`` queries answered. ``chunk`` is the chunk in flight when the query
-    at ``step`` was answered in the healthy rollout (its actions are replayed up to T_f); None
-    when the fault rollout's own query at ``step`` = T_f replaces it. ``actions``, ``trace`` and
+    ``step`` with ``query`` queries answered. ``chunk`` is what is left at ``step`` of the chunk
+    in flight (its query was before ``step``); None when the fault rollout's own query at
+    ``step`` = T_f replaces it. ``step`` is T_f, or the query before it where the healthy
+    rollout kept no snapshot at T_f (the chunk's actions are then replayed up to T_f). ``actions``, ``trace`` and
     ``queries`` are the healthy rollout's before the fork: the fault rollout's record covers
     its whole episode, as a replay's does; ``renders`` are the camera renders before the
     fork (its record counts the episode's renders and queries, as a replay's does).
@@ -111,7 +120,7 @@ class Fork:
     trace: "Trace"  # query digests before ``query``, step states before ``step``
     queries: tuple[dict, ...]
     renders: int
-    path: np.ndarray | None = None  # chunk None: proprio after each step since query q - 1
+    path: np.ndarray | None = None  # proprio after each step since the last query before it
 
     def __repr__(self) -> str:  # a job's repr must not print snapshots and frames
         return f"Fork(step={self.step}, query={self.query})"
@@ -127,18 +136,22 @@ def fork_at(healthy: "RolloutResult", t_f: int) -> Fork:
     if i < 0 or t_f < 1:
         raise ValueError(f"no fork point at or before step {t_f}")
     pt = p.points[i]
-    if pt.step == t_f:  # the fault query at T_f takes the place of the healthy one
-        q0, t0, policy, chunk = i, t_f, (p.points[i - 1].policy if i else p.policy), None
-    else:
-        q0, t0, policy, chunk = i + 1, pt.step, pt.policy, pt.chunk
+    k = t_f - pt.step  # steps of the chunk in flight executed before T_f
+    if k == 0:  # the fault query at T_f takes the place of the healthy one
+        q0, t0, env, policy, chunk = i, t_f, pt.env, (p.points[i - 1].policy if i else p.policy), None
+        path = pt.observation.proprio_path
+    elif k <= len(pt.after):  # restored at T_f itself, the rest of the chunk in flight
+        q0, t0, env, policy, chunk = i + 1, t_f, pt.after[k - 1], pt.policy, pt.chunk[k:]
+        path = np.stack(pt.path[:k]) if p.history else None
+    else:  # no snapshot at T_f: replay the chunk from its query
+        q0, t0, env, policy, chunk, path = i + 1, pt.step, pt.env, pt.policy, pt.chunk, None
     seen = [x.observation for x in p.points[:q0]]
     tr = healthy.trace
     trace = Trace(tr.query_steps[:q0], tr.state[:q0], tr.proprio[:q0], tr.chunks[:q0],
                   tr.step_state[:t0])
     renders = sum(len(x.observation.frames) for x in p.points[:q0])  # healthy: every camera
-    return Fork(t0, q0, pt.env, policy, chunk, tuple(seen if p.history else seen[-1:]),
-                healthy.actions[:t0], trace, tuple(healthy.queries[:q0]), renders,
-                pt.observation.proprio_path if chunk is None else None)
+    return Fork(t0, q0, env, policy, chunk, tuple(seen if p.history else seen[-1:]),
+                healthy.actions[:t0], trace, tuple(healthy.queries[:q0]), renders, path)
 
 
 def cannot_fork(env, policy, name: str) -> str:

@@ -1,5 +1,5 @@
 """Prefix forks (mail_sdk.bench.forks): a fault rollout started from its healthy rollout's state
-at the last query ≤ T_f is bit-identical to the same rollout replayed from step 0 — outcome,
+at T_f (at a query, or mid-chunk with the rest of the chunk in flight) is bit-identical to the same rollout replayed from step 0 — outcome,
 executed actions, per-query records, route statistics, sim-state / proprio / chunk digests —
 for every cell (the paired design, §3.2). Where env or policy cannot fork, where a schedule
 needs frames captured before the onset, after a resume, and for the audit's sample, the fault
@@ -59,6 +59,13 @@ def assert_identical(replayed, forked):
         assert a == b, (k, [f for f in a if a[f] != b[f]])
 
 
+def healthy_queries(recs, r) -> set[int]:
+    """The control steps at which fault rollout ``r``'s healthy rollout queried its policy."""
+    (d,) = [d for h, d in recs.values() if h.condition.value == "H" and not h.stats.get("fault")
+            and (h.arm, h.task, h.scene, h.seed) == (r.arm, r.task, r.scene, r.seed)]
+    return set(d["trace"]["query_steps"])
+
+
 def simulated(recs) -> int:
     return sum(r.steps - r.stats.get("fork", {}).get("step", 0) for r, _ in recs.values())
 
@@ -79,9 +86,9 @@ def test_forks_are_bit_identical_to_replay_on_the_toy_suite(toy, tmp_path):
         elif fault.startswith("stale"):  # its frames are captured before the onset
             assert fork == {"replay": STALE}
         else:
-            assert fork["step"] <= r.t_f, r
-            starts.add(fork["step"] == r.t_f)
-    assert starts == {True, False}  # at the onset query, and mid-chunk
+            assert fork["step"] == r.t_f, r  # restored at T_f itself: no step simulated twice
+            starts.add(r.t_f in healthy_queries(forked, r))
+    assert starts == {True, False}  # at a healthy query, and mid-chunk
     assert simulated(forked) < 0.85 * simulated(replayed)
     routed = [r.stats.get("fork", {}) for r in faults if r.arm == "routed"]
     n_forked, n_stale = sum("step" in f for f in routed), sum("replay" in f for f in routed)
@@ -203,8 +210,8 @@ def test_forks_are_bit_identical_to_replay_on_the_embedded_suite_for_every_cell(
     assert healthy[0].success and len(forked) == 1 + len(CELLS)
     assert_identical(replayed, forked)
     faults = [r for r, _ in forked.values() if r.cell is not None]
-    assert all(r.stats["fork"]["step"] <= r.t_f for r in faults)
-    assert {r.stats["fork"]["step"] == r.t_f for r in faults} == {True, False}
+    assert all(r.stats["fork"]["step"] == r.t_f for r in faults)
+    assert {r.t_f in healthy_queries(forked, r) for r in faults} == {True, False}
     routed = [r for r in faults if r.stats.get("routes")]
     assert {r.cell.condition.value for r in routed} == {"W", "T", "B"}  # routes exercised
     assert simulated(forked) < simulated(replayed) / 1.25
