@@ -19,10 +19,11 @@ when its schedule delivers stale frames (captured before the onset, never at a q
 the run was resumed after its healthy rollout (fork points live in memory only). The audit keeps
 its meaning: a fraction ``BenchConfig.audit_replay`` of the fault rollouts, drawn by rollout key,
 is replayed from step 0 and audited against the healthy prefix; a forked rollout's audit
-compares the state it restored and every step it replayed with the healthy rollout's.
+compares the state it restored (and any step it replayed) with the healthy rollout's.
 
-Memory: one snapshot per query, and after the healthy rollout only the points its fault
-rollouts start from, held by their jobs until they have run.
+Memory: one env snapshot per step of the healthy rollout (~10 KB each on the embedded suite,
+less than the frames kept per query), and after it only the snapshots its fault rollouts start
+from, held by their jobs until they have run.
 """
 
 from __future__ import annotations
