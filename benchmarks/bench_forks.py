@@ -5,11 +5,11 @@
 Runs the same protocol twice, from the same frozen scenes and seeds: once with every fault
 rollout replaying its healthy prefix from step 0 (``audit_replay=1``), once with prefix forks
 (the default: a fault rollout starts from the healthy rollout's snapshot at T_f, with the rest
-of the chunk in flight; a drawn ``--audit`` fraction still replays from step 0 for the audit). Per arm it prints
-the simulated control steps, camera renders, policy queries and rollout wall time of both
-runs, and checks that every rollout's outcome, executed actions and audit trace (sim-state,
-proprio and chunk digests) are bit-identical. The last line reads
-``forks: steps N.NN× fewer, outcomes identical`` (or says what differs).
+of the chunk in flight; a drawn ``--audit`` fraction still replays from step 0 for the audit).
+Per arm it prints the simulated control steps, camera renders, policy queries and rollout wall
+time of both runs, and checks that every rollout's outcome, executed actions and audit trace
+(sim-state, proprio and chunk digests) are bit-identical. The last line reads ``forks: steps
+N.NN× fewer, outcomes identical`` (or says what differs).
 
 Target: ≥ 1.25× fewer simulated steps for the Missing-view FT and MINT arms. The default
 (Lift, one scene, four arms, 2 × 40 rollouts) takes ~3 min on 2 busy cores; ``--scenes`` and

@@ -105,10 +105,11 @@ class Fork:
     ``step`` with ``query`` queries answered. ``chunk`` is what is left at ``step`` of the chunk
     in flight (its query was before ``step``); None when the fault rollout's own query at
     ``step`` = T_f replaces it. ``step`` is T_f, or the query before it where the healthy
-    rollout kept no snapshot at T_f (the chunk's actions are then replayed up to T_f). ``actions``, ``trace`` and
-    ``queries`` are the healthy rollout's before the fork: the fault rollout's record covers
-    its whole episode, as a replay's does; ``renders`` are the camera renders before the
-    fork (its record counts the episode's renders and queries, as a replay's does).
+    rollout kept no snapshot at T_f (the chunk's actions are then replayed up to T_f).
+    ``actions``, ``trace`` and ``queries`` are the healthy rollout's before the fork: the fault
+    rollout's record covers its whole episode, as a replay's does; ``renders`` are the camera
+    renders before the fork (its record counts the episode's renders and queries, as a replay's
+    does).
     """
 
     step: int
@@ -139,8 +140,8 @@ def fork_at(healthy: "RolloutResult", t_f: int) -> Fork:
     pt = p.points[i]
     k = t_f - pt.step  # steps of the chunk in flight executed before T_f
     if k == 0:  # the fault query at T_f takes the place of the healthy one
-        q0, t0, env, policy, chunk = i, t_f, pt.env, (p.points[i - 1].policy if i else p.policy), None
-        path = pt.observation.proprio_path
+        policy = p.points[i - 1].policy if i else p.policy
+        q0, t0, env, chunk, path = i, t_f, pt.env, None, pt.observation.proprio_path
     elif k <= len(pt.after):  # restored at T_f itself, the rest of the chunk in flight
         q0, t0, env, policy, chunk = i + 1, t_f, pt.after[k - 1], pt.policy, pt.chunk[k:]
         path = np.stack(pt.path[:k]) if p.history else None

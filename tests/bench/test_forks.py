@@ -1,9 +1,10 @@
-"""Prefix forks (mail_sdk.bench.forks): a fault rollout started from its healthy rollout's state
-at T_f (at a query, or mid-chunk with the rest of the chunk in flight) is bit-identical to the same rollout replayed from step 0 — outcome,
-executed actions, per-query records, route statistics, sim-state / proprio / chunk digests —
-for every cell (the paired design, §3.2). Where env or policy cannot fork, where a schedule
-needs frames captured before the onset, after a resume, and for the audit's sample, the fault
-rollout replays from step 0 and its record and the run's summary say why."""
+"""Prefix forks (mail_sdk.bench.forks): a fault rollout started from its healthy rollout's state at
+T_f (at a query, or mid-chunk with the rest of the chunk in flight) is bit-identical to the same
+rollout replayed from step 0 — outcome, executed actions, per-query records, route statistics,
+sim-state / proprio / chunk digests — for every cell (the paired design, §3.2). Where env or
+policy cannot fork, where a schedule needs frames captured before the onset, after a resume, and
+for the audit's sample, the fault rollout replays from step 0 and its record and the run's
+summary say why."""
 
 import pytest
 
