@@ -539,6 +539,7 @@ def _rollout(env: Env, policy, router: Router, job: RolloutJob, at: list[str]) -
             path.append(np.asarray(env.proprio(), dtype=np.float64))
         t += 1
         if keeping and prefix.points and t not in plan_set:  # a fork can start here (forks.py)
+            at[0] = f"env.snapshot at step {t}"
             f0 = time.perf_counter()
             prefix.points[-1].after.append(env.snapshot())
             if path is not None:
